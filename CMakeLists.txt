@@ -1,0 +1,73 @@
+cmake_minimum_required(VERSION 3.25)
+project(sidestep VERSION 0.1.0 LANGUAGES CXX)
+
+# Release unless the user asks otherwise: a controller is judged by its speed.
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(SIDESTEP_WERROR "Treat warnings as errors (on in CI)" OFF)
+option(SIDESTEP_BUILD_TESTS "Build the tests" ON)
+option(SIDESTEP_BUILD_BENCH "Build the benchmarks" ON)
+option(SIDESTEP_BUILD_APPS "Build the command-line tool" ON)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(yaml-cpp REQUIRED)
+find_package(nlohmann_json 3.10 REQUIRED)
+
+add_library(sidestep_warnings INTERFACE)
+target_compile_options(sidestep_warnings INTERFACE -Wall -Wextra -Wpedantic $<$<BOOL:${SIDESTEP_WERROR}>:-Werror>)
+
+# One library; the folders under src/ mirror include/sidestep/.
+file(GLOB_RECURSE SIDESTEP_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*.cpp)
+add_library(sidestep ${SIDESTEP_SOURCES})
+add_library(sidestep::sidestep ALIAS sidestep)
+target_include_directories(sidestep PUBLIC
+  $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(sidestep
+  PUBLIC Eigen3::Eigen
+  PRIVATE yaml-cpp nlohmann_json::nlohmann_json $<BUILD_INTERFACE:sidestep_warnings>)
+target_compile_features(sidestep PUBLIC cxx_std_20)
+set_target_properties(sidestep PROPERTIES EXPORT_NAME sidestep)
+
+if(SIDESTEP_BUILD_APPS)
+  find_package(CLI11 REQUIRED)
+  add_executable(sidestep_cli apps/sidestep_main.cpp)
+  target_link_libraries(sidestep_cli PRIVATE sidestep CLI11::CLI11 nlohmann_json::nlohmann_json sidestep_warnings)
+  # The binary is build/sidestep (SPEC 4).
+  set_target_properties(sidestep_cli PROPERTIES OUTPUT_NAME sidestep RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+endif()
+
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+install(TARGETS sidestep EXPORT sidestepTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR}
+  INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(DIRECTORY include/sidestep DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+if(SIDESTEP_BUILD_APPS)
+  install(TARGETS sidestep_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+endif()
+install(EXPORT sidestepTargets NAMESPACE sidestep:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/sidestep)
+configure_package_config_file(cmake/sidestepConfig.cmake.in
+  ${PROJECT_BINARY_DIR}/sidestepConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/sidestep)
+write_basic_package_version_file(${PROJECT_BINARY_DIR}/sidestepConfigVersion.cmake COMPATIBILITY SameMinorVersion)
+install(FILES ${PROJECT_BINARY_DIR}/sidestepConfig.cmake ${PROJECT_BINARY_DIR}/sidestepConfigVersion.cmake
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/sidestep)
+
+if(SIDESTEP_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(SIDESTEP_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

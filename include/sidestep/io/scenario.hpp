@@ -1,0 +1,105 @@
+#pragma once
+// A validated scenario (SPEC 2). Built only by the loader (io/scenario_loader.hpp), which
+// guarantees every invariant documented here; immutable afterwards.
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "sidestep/model/discrete_model.hpp"
+#include "sidestep/model/sphere.hpp"
+
+namespace sidestep {
+
+enum class ModelKind { ThrustAttitude, DoubleIntegrator };
+enum class ControllerKind { Nmpc, LinearMpc };
+enum class EstimatorKind { None, Ekf };
+
+struct CostWeights {
+  double position = 1.0;           ///< qp, stage weight on ||p_k - p*||^2
+  double velocity = 0.0;           ///< qv, stage weight on ||v_k||^2
+  double input = 0.0;              ///< r, stage weight on ||u_k - u_ref||^2
+  double terminal_position = 1.0;  ///< qN
+  double terminal_velocity = 0.0;  ///< qvN
+};
+
+struct SolverSettings {
+  double tolerance = 1e-5;      ///< solver tolerance (fixed-point residual / constraint violation)
+  int max_iterations = 500;     ///< inner iteration budget per solve
+  double time_limit = 0.05;     ///< wall-clock budget per solve (s)
+};
+
+struct ControllerConfig {
+  ControllerKind type = ControllerKind::Nmpc;
+  int horizon = 20;                              ///< N, 1..1000
+  Integrator integrator = Integrator::Euler;     ///< prediction integrator
+  CostWeights weights{};
+  Eigen::Vector3d input_min{5.0, -0.35, -0.35};  ///< u_min
+  Eigen::Vector3d input_max{13.5, 0.35, 0.35};   ///< u_max
+  SolverSettings solver{};
+};
+
+struct GnssGlitch {
+  double start = 0.0;  ///< s
+  double end = 0.0;    ///< s, > start; the offset applies on [start, end)
+  Eigen::Vector3d offset{Eigen::Vector3d::Zero()};  ///< m
+};
+
+struct GnssConfig {
+  double rate = 20.0;   ///< Hz, > 0
+  double sigma = 0.1;   ///< m, std of each axis, > 0
+  std::vector<std::pair<double, double>> outages;  ///< [start, end) intervals with no fix (s)
+  std::vector<GnssGlitch> glitches;
+};
+
+struct EstimatorConfig {
+  EstimatorKind type = EstimatorKind::None;
+  double process_noise = 0.1;        ///< std of the acceleration noise the filter assumes (m/s^2)
+  double initial_std_position = 0.5;  ///< m
+  double initial_std_velocity = 0.5;  ///< m/s
+  double initial_std_attitude = 0.1;  ///< rad
+  GnssConfig gnss{};
+};
+
+struct DisturbanceConfig {
+  double process_noise = 0.0;  ///< std of the true random acceleration (m/s^2)
+  Eigen::Vector3d wind{Eigen::Vector3d::Zero()};  ///< constant unknown acceleration (m/s^2)
+};
+
+struct SensingConfig {
+  double range = 8.0;   ///< m, an obstacle is seen while its surface is this close
+  double sigma = 0.05;  ///< m, std of each detected centre coordinate
+};
+
+struct SimulationConfig {
+  int substeps = 10;       ///< truth RK4 steps per dt, >= 1
+  std::uint64_t seed = 1;  ///< noise seed
+};
+
+struct Scenario {
+  std::string name;         ///< [A-Za-z0-9_-]+
+  std::string description;
+  std::string source_file;  ///< where it was read from ("" when built in memory)
+  ModelKind model = ModelKind::ThrustAttitude;
+  double dt = 0.05;         ///< controller sample time ts (s)
+  double duration = 25.0;   ///< s
+  Eigen::Vector3d start_position{Eigen::Vector3d::Zero()};
+  Eigen::Vector3d start_velocity{Eigen::Vector3d::Zero()};
+  Eigen::Vector2d start_attitude{Eigen::Vector2d::Zero()};  ///< roll, pitch (rad)
+  Eigen::Vector3d target_position{Eigen::Vector3d::Zero()};
+  double target_tolerance = 0.2;  ///< m
+  std::vector<Sphere> obstacles;
+  double safety_margin = 0.5;     ///< r_s (m)
+  ControllerConfig controller{};
+  EstimatorConfig estimator{};
+  DisturbanceConfig disturbance{};
+  std::optional<SensingConfig> sensing;  ///< empty: every obstacle known exactly at all times
+  SimulationConfig simulation{};
+
+  /// K = duration / dt rounded to the nearest integer (SPEC 5).
+  int steps() const { return static_cast<int>(duration / dt + 0.5); }
+};
+
+}  // namespace sidestep

@@ -1,0 +1,81 @@
+#pragma once
+// Thrust + attitude model after Kamel et al. (SPEC 1, seed section III).
+// x = [p(3), v(3), roll phi, pitch theta], u = [T, phi_ref, theta_ref],
+// T mass-normalised thrust (m/s^2).
+
+#include <Eigen/Core>
+#include <cmath>
+
+namespace sidestep {
+
+constexpr double kGravity = 9.81;  // m/s^2
+
+struct ThrustAttitudeParams {
+  double drag_x = 0.1;      ///< A_x, linear drag (1/s)
+  double drag_y = 0.1;      ///< A_y (1/s)
+  double drag_z = 0.2;      ///< A_z (1/s)
+  double gain_roll = 1.0;   ///< K_phi, attitude loop DC gain (-)
+  double gain_pitch = 1.0;  ///< K_theta (-)
+  double tau_roll = 0.5;    ///< tau_phi, attitude loop time constant (s)
+  double tau_pitch = 0.5;   ///< tau_theta (s)
+  double gravity = kGravity;  ///< g (m/s^2)
+};
+
+struct ThrustAttitude {
+  static constexpr int kNx = 8;
+  static constexpr int kNu = 3;
+  static constexpr bool kHasExactDiscretization = false;
+
+  using State = Eigen::Matrix<double, kNx, 1>;  // [p (m), v (m/s), phi (rad), theta (rad)]
+  using Input = Eigen::Matrix<double, kNu, 1>;  // [T (m/s^2), phi_ref (rad), theta_ref (rad)]
+  using StateMatrix = Eigen::Matrix<double, kNx, kNx>;
+  using InputMatrix = Eigen::Matrix<double, kNx, kNu>;
+
+  ThrustAttitudeParams params{};
+
+  State derivative(const State& x, const Input& u) const {
+    const double phi = x(6), theta = x(7), thrust = u(0);
+    const double cphi = std::cos(phi), sphi = std::sin(phi);
+    const double cth = std::cos(theta), sth = std::sin(theta);
+    State dx;
+    dx.head<3>() = x.segment<3>(3);
+    dx(3) = cphi * sth * thrust - params.drag_x * x(3);
+    dx(4) = -sphi * thrust - params.drag_y * x(4);
+    dx(5) = cphi * cth * thrust - params.drag_z * x(5) - params.gravity;
+    dx(6) = (params.gain_roll * u(1) - phi) / params.tau_roll;
+    dx(7) = (params.gain_pitch * u(2) - theta) / params.tau_pitch;
+    return dx;
+  }
+
+  void derivative_jacobians(const State& x, const Input& u, StateMatrix& dfdx,
+                            InputMatrix& dfdu) const {
+    const double phi = x(6), theta = x(7), thrust = u(0);
+    const double cphi = std::cos(phi), sphi = std::sin(phi);
+    const double cth = std::cos(theta), sth = std::sin(theta);
+    dfdx.setZero();
+    dfdx(0, 3) = 1.0;
+    dfdx(1, 4) = 1.0;
+    dfdx(2, 5) = 1.0;
+    dfdx(3, 3) = -params.drag_x;
+    dfdx(4, 4) = -params.drag_y;
+    dfdx(5, 5) = -params.drag_z;
+    dfdx(3, 6) = -sphi * sth * thrust;
+    dfdx(3, 7) = cphi * cth * thrust;
+    dfdx(4, 6) = -cphi * thrust;
+    dfdx(5, 6) = -sphi * cth * thrust;
+    dfdx(5, 7) = -cphi * sth * thrust;
+    dfdx(6, 6) = -1.0 / params.tau_roll;
+    dfdx(7, 7) = -1.0 / params.tau_pitch;
+    dfdu.setZero();
+    dfdu(3, 0) = cphi * sth;
+    dfdu(4, 0) = -sphi;
+    dfdu(5, 0) = cphi * cth;
+    dfdu(6, 1) = params.gain_roll / params.tau_roll;
+    dfdu(7, 2) = params.gain_pitch / params.tau_pitch;
+  }
+
+  /// Hover: thrust g, level attitude.
+  Input hover_input() const { return Input(params.gravity, 0.0, 0.0); }
+};
+
+}  // namespace sidestep

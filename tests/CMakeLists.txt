@@ -1,0 +1,12 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# Every tests/<area>/*.cpp goes into one binary; tests mirror src/.
+file(GLOB_RECURSE SIDESTEP_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*/*.cpp)
+list(FILTER SIDESTEP_TEST_SOURCES EXCLUDE REGEX ".*/alloc/.*")
+add_executable(sidestep_tests ${SIDESTEP_TEST_SOURCES})
+target_link_libraries(sidestep_tests PRIVATE sidestep GTest::gtest GTest::gtest_main yaml-cpp nlohmann_json::nlohmann_json sidestep_warnings)
+target_compile_definitions(sidestep_tests PRIVATE
+  SIDESTEP_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  SIDESTEP_BINARY_DIR="${PROJECT_BINARY_DIR}")
+gtest_discover_tests(sidestep_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
