@@ -43,6 +43,7 @@ if(SIDESTEP_BUILD_APPS)
   target_link_libraries(sidestep_cli PRIVATE sidestep CLI11::CLI11 nlohmann_json::nlohmann_json sidestep_warnings)
   # The binary is build/sidestep (SPEC 4).
   set_target_properties(sidestep_cli PROPERTIES OUTPUT_NAME sidestep RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+  target_compile_definitions(sidestep_cli PRIVATE SIDESTEP_SCENARIO_DIR="${PROJECT_SOURCE_DIR}/scenarios")
 endif()
 
 include(GNUInstallDirs)
@@ -53,6 +54,7 @@ install(TARGETS sidestep EXPORT sidestepTargets
   RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR}
   INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(DIRECTORY include/sidestep DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(DIRECTORY scenarios/ DESTINATION ${CMAKE_INSTALL_DATADIR}/sidestep/scenarios FILES_MATCHING PATTERN "*.yaml")
 if(SIDESTEP_BUILD_APPS)
   install(TARGETS sidestep_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 endif()

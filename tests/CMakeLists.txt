@@ -10,3 +10,11 @@ target_compile_definitions(sidestep_tests PRIVATE
   SIDESTEP_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   SIDESTEP_BINARY_DIR="${PROJECT_BINARY_DIR}")
 gtest_discover_tests(sidestep_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+if(SIDESTEP_BUILD_APPS)
+  add_dependencies(sidestep_tests sidestep_cli)
+endif()
+
+add_test(NAME Install.ConsumerFindsPackageAndFliesLinearCase
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install_consumer.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
+set_tests_properties(Install.ConsumerFindsPackageAndFliesLinearCase PROPERTIES
+  TIMEOUT 600 PASS_REGULAR_EXPRESSION "reached=1")
