@@ -1,0 +1,145 @@
+#include "sidestep/io/run_writer.hpp"
+
+#include <charconv>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <random>
+#include <stdexcept>
+#include <system_error>
+
+namespace sidestep {
+namespace {
+
+// Shortest text that reads back to the same double: exact and deterministic.
+void append_number(std::string& out, double value) {
+  char buffer[32];
+  const auto [end, ec] = std::to_chars(buffer, buffer + sizeof(buffer), value);
+  if (ec != std::errc()) throw std::runtime_error("cannot format a number");
+  out.append(buffer, end);
+}
+
+void append_numbers(std::string& out, const Eigen::Ref<const Eigen::VectorXd>& values) {
+  for (Eigen::Index i = 0; i < values.size(); ++i) {
+    out.push_back(',');
+    append_number(out, values(i));
+  }
+}
+
+void append_empty(std::string& out, int count) { out.append(static_cast<std::size_t>(count), ','); }
+
+void write_file(const std::filesystem::path& path, const std::string& text) {
+  std::ofstream file(path, std::ios::binary | std::ios::trunc);
+  if (!file) throw std::runtime_error("cannot open " + path.string() + " for writing");
+  file.write(text.data(), static_cast<std::streamsize>(text.size()));
+  file.close();
+  if (!file) throw std::runtime_error("cannot write " + path.string());
+}
+
+nlohmann::json optional_number(const std::optional<double>& value) {
+  return value ? nlohmann::json(*value) : nlohmann::json(nullptr);
+}
+
+}  // namespace
+
+std::string trajectory_csv(const Scenario& s, const RunLog& log) {
+  const bool attitude = s.model == ModelKind::ThrustAttitude;
+  const int n_obstacles = static_cast<int>(s.obstacles.size());
+  std::string out = "t,px,py,pz,vx,vy,vz";
+  if (attitude) out += ",roll,pitch";
+  out +=
+      ",est_px,est_py,est_pz,est_vx,est_vy,est_vz,est_std_px,est_std_py,est_std_pz,"
+      "u1,u2,u3,solve_ms,status,iterations,gnss_px,gnss_py,gnss_pz";
+  for (int j = 0; j < n_obstacles; ++j) {
+    const std::string prefix = ",obs" + std::to_string(j) + "_";
+    out += prefix + "x" + prefix + "y" + prefix + "z";
+  }
+  out += '\n';
+  out.reserve(out.size() + log.steps.size() * (260 + 60 * static_cast<std::size_t>(n_obstacles)));
+
+  for (std::size_t k = 0; k < log.steps.size(); ++k) {
+    const StepRecord& row = log.steps[k];
+    append_number(out, row.t);
+    append_numbers(out, row.position);
+    append_numbers(out, row.velocity);
+    if (attitude) append_numbers(out, row.attitude);
+    if (row.has_estimate) {
+      append_numbers(out, row.est_position);
+      append_numbers(out, row.est_velocity);
+      append_numbers(out, row.est_position_std);
+    } else {
+      append_empty(out, 9);
+    }
+    append_numbers(out, row.u);
+    out.push_back(',');
+    append_number(out, row.solve_ms);
+    out.push_back(',');
+    out += to_string(row.status);
+    out.push_back(',');
+    out += std::to_string(row.iterations);
+    if (row.has_gnss) {
+      append_numbers(out, row.gnss);
+    } else {
+      append_empty(out, 3);
+    }
+    if (n_obstacles > 0) {
+      append_numbers(out, log.obstacle_centers.row(static_cast<Eigen::Index>(k)).transpose());
+    }
+    out.push_back('\n');
+  }
+  return out;
+}
+
+std::string summary_json(const RunSummary& summary) {
+  nlohmann::ordered_json j;
+  j["scenario"] = summary.scenario;
+  j["steps"] = summary.steps;
+  j["reached"] = summary.reached;
+  j["time_to_target"] = optional_number(summary.time_to_target);
+  j["final_position_error"] = summary.final_position_error;
+  j["collision"] = summary.collision;
+  j["min_clearance"] = optional_number(summary.min_clearance);
+  j["path_length"] = summary.path_length;
+  j["straight_line_distance"] = summary.straight_line_distance;
+  j["input_bound_violations"] = summary.input_bound_violations;
+  j["solve_time_ms"] = {{"median", summary.solve_time_ms.median},
+                        {"p99", summary.solve_time_ms.p99},
+                        {"max", summary.solve_time_ms.max}};
+  j["deadline_misses"] = summary.deadline_misses;
+  if (summary.estimation) {
+    j["estimation"] = {{"position_rmse", summary.estimation->position_rmse},
+                       {"gnss_rmse", summary.estimation->gnss_rmse},
+                       {"nees_mean", summary.estimation->nees_mean}};
+  } else {
+    j["estimation"] = nullptr;
+  }
+  j["steps_not_converged"] = summary.steps_not_converged;
+  j["max_constraint_violation"] = summary.max_constraint_violation;
+  return j.dump(2) + "\n";
+}
+
+std::filesystem::path write_run(const Scenario& scenario, const RunResult& result,
+                                const std::filesystem::path& out_dir) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec) throw std::runtime_error("cannot create " + out_dir.string() + ": " + ec.message());
+
+  const fs::path final_dir = out_dir / scenario.name;
+  std::random_device entropy;
+  const fs::path temp_dir =
+      out_dir / ("." + scenario.name + ".partial-" + std::to_string(entropy()));
+  fs::create_directory(temp_dir, ec);
+  if (ec) throw std::runtime_error("cannot create " + temp_dir.string() + ": " + ec.message());
+  try {
+    write_file(temp_dir / "trajectory.csv", trajectory_csv(scenario, result.log));
+    write_file(temp_dir / "summary.json", summary_json(result.summary));
+    fs::remove_all(final_dir, ec);
+    fs::rename(temp_dir, final_dir);
+  } catch (...) {
+    fs::remove_all(temp_dir, ec);
+    throw;
+  }
+  return final_dir;
+}
+
+}  // namespace sidestep
