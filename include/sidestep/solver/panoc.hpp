@@ -1,0 +1,381 @@
+#pragma once
+// PANOC (Stella, Themelis, Sopasakis, Patrinos, "A simple and efficient algorithm for
+// nonlinear model predictive control", CDC 2017) for
+//
+//   minimise phi(z)  subject to  lo <= z <= hi      (z in R^n, phi smooth)
+//
+// Each iterate z carries its forward-backward (projected gradient) point and residual
+//   zbar = P(z - gamma grad phi(z)),   r = z - zbar        (P: projection onto the box)
+// and the forward-backward envelope (FBE), the merit function of the line search:
+//   FBE(z) = phi(z) - grad phi(z)' r + ||r||^2 / (2 gamma).
+// An iteration
+//   1. checks the quadratic upper bound phi(zbar) <= phi(z) - grad' r + L/2 ||r||^2 and,
+//      while it fails, doubles L and halves gamma = 0.95 / L (L starts from a finite
+//      difference of the gradient at the initial point);
+//   2. stops when ||r||_inf / gamma <= tolerance (OpEn's criterion) and z is in the box;
+//   3. takes the L-BFGS direction d = -H r (H from pairs s = z+ - z, y = r(z+) - r(z));
+//   4. tries z+ = z - (1 - tau) r + tau d for tau = 1, 1/2, ... until
+//      FBE(z+) <= FBE(z) - sigma ||r||^2, sigma = (1 - gamma L) / (4 gamma); after
+//      max_line_search trials it takes tau = 0, the plain forward-backward step z+ = zbar,
+//      which always decreases the FBE by the upper bound of step 1.
+// An iteration costs one gradient per trial plus one cost (phi(zbar+)); the accepted
+// trial's gradient is the next iterate's.
+//
+// Header-only: generic over the objective type (no virtual calls). Workspaces are sized
+// in the constructor (or resize); solve() allocates nothing and never throws.
+
+#include <Eigen/Core>
+#include <chrono>
+#include <cmath>
+#include <concepts>
+#include <limits>
+#include <stdexcept>
+#include <string>
+
+#include "sidestep/solver/lbfgs.hpp"
+#include "sidestep/solver/problem.hpp"
+#include "sidestep/solver/status.hpp"
+
+namespace sidestep {
+
+/// What PANOC minimises: a smooth phi with its gradient. Both calls are const, must not
+/// allocate or throw, and may return NaN/Inf (the solve then stops with NotFinite).
+template <class F>
+concept PanocObjective = requires(const F& f, ConstVectorRef z, VectorRef grad) {
+  /// phi(z).
+  { f.cost(z) } -> std::convertible_to<double>;
+  /// Writes grad phi(z) (n) to `grad` and returns phi(z).
+  { f.cost_gradient(z, grad) } -> std::convertible_to<double>;
+};
+
+struct PanocParams {
+  /// Stop when the fixed-point residual ||z - zbar||_inf / gamma <= tolerance (> 0).
+  double tolerance = 1e-5;
+  /// Budget of accepted steps (>= 0).
+  int max_iterations = 1000;
+  /// Wall-clock budget per solve [s] (> 0; infinity for none). Checked every iteration.
+  double time_limit = std::numeric_limits<double>::infinity();
+  /// L-BFGS pairs kept (>= 0; 0 gives projected gradient with backtracking).
+  int lbfgs_memory = Lbfgs::kDefaultMemory;
+  /// L-BFGS safeguard: skip pairs with s'y <= lbfgs_curvature_epsilon ||s|| ||y|| (>= 0).
+  double lbfgs_curvature_epsilon = Lbfgs::kDefaultCurvatureEpsilon;
+  /// gamma = step_size_factor / L, in (0, 1).
+  double step_size_factor = 0.95;
+  /// Finite-difference step of the initial Lipschitz estimate:
+  /// h_i = max(lipschitz_delta, lipschitz_epsilon |z_i|) (both > 0).
+  double lipschitz_epsilon = 1e-6;
+  double lipschitz_delta = 1e-12;
+  /// Floor of the initial Lipschitz estimate (> 0), e.g. for an affine phi.
+  double min_lipschitz = 1e-10;
+  /// L-BFGS trials (tau = 1, 1/2, ...) before the forward-backward step (>= 1).
+  int max_line_search = 10;
+  /// Relative slack of the quadratic upper bound check, against round-off (>= 0):
+  /// the bound is accepted when violated by at most this times |phi(z)|.
+  double upper_bound_tolerance = 1e-12;
+};
+
+/// Throws std::invalid_argument naming the first bad field.
+inline void validate(const PanocParams& params) {
+  auto fail = [](const char* field, const char* rule, double value) {
+    throw std::invalid_argument(std::string("PanocParams.") + field + " must be " + rule +
+                                " (got " + std::to_string(value) + ")");
+  };
+  if (!(params.tolerance > 0.0)) fail("tolerance", "> 0", params.tolerance);
+  if (params.max_iterations < 0) fail("max_iterations", ">= 0", params.max_iterations);
+  if (!(params.time_limit > 0.0)) fail("time_limit", "> 0", params.time_limit);
+  if (params.lbfgs_memory < 0) fail("lbfgs_memory", ">= 0", params.lbfgs_memory);
+  if (!(params.lbfgs_curvature_epsilon >= 0.0) || !std::isfinite(params.lbfgs_curvature_epsilon))
+    fail("lbfgs_curvature_epsilon", "finite and >= 0", params.lbfgs_curvature_epsilon);
+  if (!(params.step_size_factor > 0.0 && params.step_size_factor < 1.0))
+    fail("step_size_factor", "in (0, 1)", params.step_size_factor);
+  if (!(params.lipschitz_epsilon > 0.0) || !std::isfinite(params.lipschitz_epsilon))
+    fail("lipschitz_epsilon", "finite and > 0", params.lipschitz_epsilon);
+  if (!(params.lipschitz_delta > 0.0) || !std::isfinite(params.lipschitz_delta))
+    fail("lipschitz_delta", "finite and > 0", params.lipschitz_delta);
+  if (!(params.min_lipschitz > 0.0) || !std::isfinite(params.min_lipschitz))
+    fail("min_lipschitz", "finite and > 0", params.min_lipschitz);
+  if (params.max_line_search < 1) fail("max_line_search", ">= 1", params.max_line_search);
+  if (!(params.upper_bound_tolerance >= 0.0) || !std::isfinite(params.upper_bound_tolerance))
+    fail("upper_bound_tolerance", "finite and >= 0", params.upper_bound_tolerance);
+}
+
+/// The stopping criteria of one solve, separate from PanocParams so that an outer loop
+/// (the ALM) can pass its own per call without touching the solver's setup.
+struct PanocLimits {
+  double tolerance = 1e-5;  ///< on ||z - zbar||_inf / gamma (> 0)
+  int max_iterations = 1000;
+  double time_limit = std::numeric_limits<double>::infinity();  ///< [s]
+};
+
+struct PanocStats {
+  /// Converged: the returned z is in the box and its residual is <= tolerance.
+  /// MaxIterations / TimeLimit: the returned z is the forward-backward point zbar of the
+  /// last iterate (in the box, phi(zbar) <= FBE(last iterate)).
+  /// NotFinite: the returned z is the last iterate whose phi and gradient were finite
+  /// (it may lie outside the box). Infeasible: lo > hi somewhere (or a size mismatch).
+  SolverStatus status = SolverStatus::MaxIterations;
+  int iterations = 0;  ///< accepted steps
+  /// ||z - zbar||_inf / gamma at the last iterate (the returned z when Converged).
+  double residual = std::numeric_limits<double>::infinity();
+  double cost = std::numeric_limits<double>::quiet_NaN();  ///< phi at the returned z
+  double elapsed = 0.0;                                    ///< wall time of the solve [s]
+  double lipschitz = 0.0;  ///< final estimate L of the gradient's Lipschitz constant
+  double step_size = 0.0;  ///< final gamma = step_size_factor / L
+  int lbfgs_rejected = 0;  ///< pairs skipped by the curvature safeguard
+  int line_search_backtracks = 0;    ///< tau halvings over the solve
+  int forward_backward_steps = 0;    ///< iterations that took the tau = 0 step
+  int lipschitz_updates = 0;         ///< doublings of L after the initial estimate
+  int cost_evaluations = 0;          ///< calls of cost()
+  int gradient_evaluations = 0;      ///< calls of cost_gradient()
+};
+
+class PanocSolver {
+ public:
+  using Clock = std::chrono::steady_clock;
+
+  /// An empty solver: the first solve() sizes it (and allocates).
+  PanocSolver() { validate(params_); }
+
+  /// Sizes every workspace for n variables. Throws std::invalid_argument on bad params.
+  explicit PanocSolver(int num_variables, const PanocParams& params = {}) : params_(params) {
+    validate(params_);
+    resize(num_variables);
+  }
+
+  /// Sizes every workspace (allocates). Throws std::invalid_argument if n < 0.
+  void resize(int num_variables) {
+    if (num_variables < 0) {
+      throw std::invalid_argument("PanocSolver: num_variables must be >= 0 (got " +
+                                  std::to_string(num_variables) + ")");
+    }
+    for (Eigen::VectorXd* v : {&z_, &grad_, &zbar_, &residual_, &z_prev_, &residual_prev_,
+                               &direction_, &z_trial_, &grad_trial_, &zbar_trial_,
+                               &residual_trial_, &lbfgs_s_, &lbfgs_y_}) {
+      v->setZero(num_variables);
+    }
+    lbfgs_.resize(num_variables, params_.lbfgs_memory);
+    lbfgs_.set_curvature_epsilon(params_.lbfgs_curvature_epsilon);
+  }
+
+  int num_variables() const { return static_cast<int>(z_.size()); }
+  const PanocParams& params() const { return params_; }
+
+  /// Validates and takes new parameters (may resize the L-BFGS storage). Throws
+  /// std::invalid_argument.
+  void set_params(const PanocParams& params) {
+    validate(params);
+    params_ = params;
+    resize(num_variables());
+  }
+
+  /// Minimises phi over [lower, upper] from z (n, in/out) with the stopping criteria of
+  /// params(). See PanocStats for what z holds on return.
+  template <PanocObjective F>
+  PanocStats solve(const F& objective, ConstVectorRef lower, ConstVectorRef upper, VectorRef z) {
+    return solve(objective, lower, upper, z,
+                 PanocLimits{params_.tolerance, params_.max_iterations, params_.time_limit});
+  }
+
+  /// As above with the stopping criteria of `limits`. If z.size() differs from
+  /// num_variables() the workspaces are resized first (that solve allocates).
+  template <PanocObjective F>
+  PanocStats solve(const F& objective, ConstVectorRef lower, ConstVectorRef upper, VectorRef z,
+                   const PanocLimits& limits);
+
+ private:
+  PanocParams params_;
+  Lbfgs lbfgs_;
+  // Every vector is n. The *_trial_ vectors hold a line-search candidate; accepting it swaps
+  // them with the iterate's (a pointer swap, no copy, no allocation).
+  Eigen::VectorXd z_;              // iterate
+  Eigen::VectorXd grad_;           // grad phi(z)
+  Eigen::VectorXd zbar_;           // P(z - gamma grad)
+  Eigen::VectorXd residual_;       // r = z - zbar (OpEn's gamma * fpr)
+  Eigen::VectorXd z_prev_;         // previous iterate
+  Eigen::VectorXd residual_prev_;  // its r
+  Eigen::VectorXd direction_;      // d = -H r
+  Eigen::VectorXd z_trial_;
+  Eigen::VectorXd grad_trial_;
+  Eigen::VectorXd zbar_trial_;
+  Eigen::VectorXd residual_trial_;
+  Eigen::VectorXd lbfgs_s_;  // z - z_prev
+  Eigen::VectorXd lbfgs_y_;  // r - r_prev
+};
+
+template <PanocObjective F>
+PanocStats PanocSolver::solve(const F& objective, ConstVectorRef lower, ConstVectorRef upper,
+                              VectorRef z, const PanocLimits& limits) {
+  const Clock::time_point start = Clock::now();
+  auto elapsed = [&start] { return std::chrono::duration<double>(Clock::now() - start).count(); };
+  PanocStats stats;
+  auto finish = [&](SolverStatus status) {
+    stats.status = status;
+    stats.elapsed = elapsed();
+    return stats;
+  };
+
+  const Eigen::Index n = z.size();
+  if (lower.size() != n || upper.size() != n || !(lower.array() <= upper.array()).all()) {
+    return finish(SolverStatus::Infeasible);
+  }
+  if (!z.allFinite()) return finish(SolverStatus::NotFinite);
+  if (n != z_.size()) resize(static_cast<int>(n));
+  lbfgs_.reset();
+
+  auto is_finite = [](double value) { return std::isfinite(value); };
+  auto cost_gradient = [&](const Eigen::VectorXd& point, Eigen::VectorXd& gradient) {
+    ++stats.gradient_evaluations;
+    const double value = objective.cost_gradient(point, gradient);
+    return (is_finite(value) && gradient.allFinite())
+               ? value
+               : std::numeric_limits<double>::quiet_NaN();
+  };
+  auto cost = [&](const Eigen::VectorXd& point) {
+    ++stats.cost_evaluations;
+    return static_cast<double>(objective.cost(point));
+  };
+
+  // ---- the initial point and the Lipschitz estimate ----
+  z_ = z;
+  double cost_z = cost_gradient(z_, grad_);
+  if (!is_finite(cost_z)) return finish(SolverStatus::NotFinite);
+
+  // L ~ ||grad(z + h) - grad(z)|| / ||h||, h_i = max(delta, epsilon |z_i|).
+  direction_ = (params_.lipschitz_epsilon * z_.cwiseAbs()).cwiseMax(params_.lipschitz_delta);
+  z_trial_ = z_ + direction_;
+  if (!is_finite(cost_gradient(z_trial_, grad_trial_))) {
+    return finish(SolverStatus::NotFinite);
+  }
+  double lipschitz = (grad_trial_ - grad_).norm() / direction_.norm();
+  if (!is_finite(lipschitz)) return finish(SolverStatus::NotFinite);
+  lipschitz = std::max(lipschitz, params_.min_lipschitz);
+  double gamma = params_.step_size_factor / lipschitz;
+  // sigma = beta (1 - gamma L) / (2 gamma) with beta = 1/2 (OpEn's choice).
+  auto fbe_decrease = [&] { return (1.0 - params_.step_size_factor) / (4.0 * gamma); };
+
+  auto forward_backward = [&](const Eigen::VectorXd& point, const Eigen::VectorXd& gradient,
+                              Eigen::VectorXd& fb_point, Eigen::VectorXd& fb_residual) {
+    fb_point = (point - gamma * gradient).cwiseMax(lower).cwiseMin(upper);
+    fb_residual = point - fb_point;
+  };
+  forward_backward(z_, grad_, zbar_, residual_);
+  double cost_zbar = cost(zbar_);
+
+  bool have_previous = false;  // z_prev_, residual_prev_ valid for the current gamma
+  auto record = [&](double residual_norm) {
+    stats.residual = residual_norm;
+    stats.lipschitz = lipschitz;
+    stats.step_size = gamma;
+  };
+
+  for (int iteration = 0;; ++iteration) {
+    // ---- 1. quadratic upper bound at z: back off gamma until it holds ----
+    constexpr int kMaxDoublings = 64;  // a factor 2^64: only a broken phi gets there
+    for (int doubling = 0; doubling < kMaxDoublings; ++doubling) {
+      if (!is_finite(cost_zbar)) {
+        record(residual_.lpNorm<Eigen::Infinity>() / gamma);
+        z = z_;
+        stats.cost = cost_z;
+        return finish(SolverStatus::NotFinite);
+      }
+      const double upper_bound = cost_z - grad_.dot(residual_) +
+                                 0.5 * lipschitz * residual_.squaredNorm() +
+                                 params_.upper_bound_tolerance * std::abs(cost_z);
+      if (cost_zbar <= upper_bound) break;
+      lipschitz *= 2.0;
+      gamma *= 0.5;
+      ++stats.lipschitz_updates;
+      // The pairs measured r with the old gamma: they no longer describe the residual map.
+      lbfgs_.reset();
+      have_previous = false;
+      forward_backward(z_, grad_, zbar_, residual_);
+      cost_zbar = cost(zbar_);
+    }
+
+    // ---- 2. stopping criteria ----
+    const double residual_norm = residual_.lpNorm<Eigen::Infinity>() / gamma;
+    record(residual_norm);
+    const bool small_residual = residual_norm <= limits.tolerance;
+    if (small_residual && (z_.array() >= lower.array()).all() &&
+        (z_.array() <= upper.array()).all()) {
+      z = z_;
+      stats.cost = cost_z;
+      return finish(SolverStatus::Converged);
+    }
+    if (iteration >= limits.max_iterations || elapsed() >= limits.time_limit) {
+      z = zbar_;
+      stats.cost = cost_zbar;
+      return finish(iteration >= limits.max_iterations ? SolverStatus::MaxIterations
+                                                       : SolverStatus::TimeLimit);
+    }
+
+    const double residual_sq = residual_.squaredNorm();
+    const double fbe = cost_z - grad_.dot(residual_) + residual_sq / (2.0 * gamma);
+
+    // ---- 3. L-BFGS direction ----
+    if (have_previous) {
+      lbfgs_s_ = z_ - z_prev_;
+      lbfgs_y_ = residual_ - residual_prev_;
+      if (!lbfgs_.update(lbfgs_s_, lbfgs_y_)) ++stats.lbfgs_rejected;
+    }
+    // With no pair H = I and every tau gives zbar; with a small residual the iterate is
+    // outside the box and one projected step lands inside.
+    bool use_direction = lbfgs_.num_pairs() > 0 && !small_residual;
+    if (use_direction) {
+      direction_ = residual_;
+      lbfgs_.apply(direction_);
+      direction_ = -direction_;
+      if (!direction_.allFinite()) {
+        lbfgs_.reset();
+        use_direction = false;
+      }
+    }
+
+    // ---- 4. FBE line search on z+ = z - (1 - tau) r + tau d ----
+    double cost_trial = 0.0;
+    bool accepted = false;
+    if (use_direction) {
+      const double target = fbe - fbe_decrease() * residual_sq;
+      double tau = 1.0;
+      for (int trial = 0; trial < params_.max_line_search; ++trial, tau *= 0.5) {
+        z_trial_ = z_ - (1.0 - tau) * residual_ + tau * direction_;
+        cost_trial = cost_gradient(z_trial_, grad_trial_);
+        if (is_finite(cost_trial)) {  // a non-finite trial only shortens the step
+          forward_backward(z_trial_, grad_trial_, zbar_trial_, residual_trial_);
+          const double fbe_trial = cost_trial - grad_trial_.dot(residual_trial_) +
+                                   residual_trial_.squaredNorm() / (2.0 * gamma);
+          if (fbe_trial <= target) {
+            accepted = true;
+            break;
+          }
+        }
+        ++stats.line_search_backtracks;
+      }
+    }
+    if (!accepted) {  // tau = 0: the forward-backward step
+      ++stats.forward_backward_steps;
+      z_trial_ = zbar_;
+      cost_trial = cost_gradient(z_trial_, grad_trial_);
+      if (!is_finite(cost_trial)) {
+        z = z_;
+        stats.cost = cost_z;
+        return finish(SolverStatus::NotFinite);
+      }
+      forward_backward(z_trial_, grad_trial_, zbar_trial_, residual_trial_);
+    }
+
+    // ---- accept: the trial becomes the iterate ----
+    z_prev_.swap(z_);
+    z_.swap(z_trial_);
+    residual_prev_.swap(residual_);
+    residual_.swap(residual_trial_);
+    grad_.swap(grad_trial_);
+    zbar_.swap(zbar_trial_);
+    cost_z = cost_trial;
+    cost_zbar = cost(zbar_);
+    have_previous = true;
+    ++stats.iterations;
+  }
+}
+
+}  // namespace sidestep
