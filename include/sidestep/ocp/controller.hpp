@@ -1,0 +1,40 @@
+#pragma once
+// The controller interface the simulator (and a flight stack) calls once per sample time.
+// One virtual call per control step; everything inside a step is allocation-free.
+
+#include <Eigen/Core>
+#include <span>
+
+#include "sidestep/model/sphere.hpp"
+#include "sidestep/solver/status.hpp"
+
+namespace sidestep {
+
+/// What one control step returns.
+struct ControlCommand {
+  Eigen::Vector3d u{Eigen::Vector3d::Zero()};  ///< input to apply from t to t + ts
+  SolverStatus status = SolverStatus::Converged;
+  int iterations = 0;                 ///< solver iterations of this step (inner, summed)
+  double constraint_violation = 0.0;  ///< max obstacle constraint violation of the plan (m^2)
+  /// Predicted positions p_0..p_N of the plan (m); points into the controller's own buffer,
+  /// valid until its next step.
+  std::span<const Eigen::Vector3d> predicted_positions{};
+};
+
+template <class Model>
+class Controller {
+ public:
+  using State = typename Model::State;
+  virtual ~Controller() = default;
+
+  /// One control step at time t (s) from state estimate x. `obstacles` are the spheres the
+  /// controller knows (centre at t = 0 and constant velocity, so c(t') = c0 + w t').
+  /// `target` is the position to reach (m). Never throws.
+  virtual ControlCommand step(const State& x, double t, const Eigen::Vector3d& target,
+                              std::span<const Sphere> obstacles) = 0;
+
+  /// Forget any warm start (e.g. after an estimator reset).
+  virtual void reset() = 0;
+};
+
+}  // namespace sidestep

@@ -1,0 +1,431 @@
+#pragma once
+// The nonlinear MPC's optimal control problem (SPEC 1 "Optimal control problem" and
+// "Obstacles") in single-shooting form, as an AlmProblem (solver/problem.hpp).
+//
+// Variables: the stacked inputs z = [u_0; ...; u_{N-1}] (n = nu N). The states are not
+// variables: x_0 is given and x_{k+1} = f_d(x_k, u_k) (DiscreteModel).
+//
+//   f(z) = sum_{k=0}^{N-1} [ qp ||p_k - p*_k||^2 + qv ||v_k||^2 + r ||u_k - u_ref||^2 ]
+//          + qN ||p_N - p*_N||^2 + qvN ||v_N||^2
+//   lo <= z <= hi      (u_min <= u_k <= u_max, repeated per stage)
+//   c(z) <= 0 with     c_i = (r_j + r_s)^2 - ||p_k - c_j(t0 + k ts)||^2,
+//                      i = (k - 1) M + j,   stage k = 1..N,  active sphere j = 0..M-1
+//
+// so the constraints are stored k-major: the M spheres of stage 1, then those of stage 2,
+// ... (m = N M). p_k, v_k are the first six states (both models put p, v first).
+//
+// psi and grad psi come from one forward simulation and one reverse (adjoint) sweep, O(N):
+//   lambda_N = dPhi/dx_N + sum_j mu_Nj dc_Nj/dx_N
+//   lambda_k = dl_k/dx_k + sum_j mu_kj dc_kj/dx_k + A_k' lambda_{k+1}      (k = N-1..1)
+//   grad_{u_k} psi = dl_k/du_k + B_k' lambda_{k+1}                         (k = N-1..0)
+// with mu_kj = max(0, y_i + rho c_i) and A_k, B_k the Jacobians of f_d stored by the
+// forward pass. Every evaluation is allocation-free: the workspaces are sized once in the
+// constructor and are `mutable` because the AlmProblem calls are const.
+//
+// Not thread-safe: one problem object per controller (its evaluations share workspaces).
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+#include <span>
+#include <stdexcept>
+#include <string>
+#include <type_traits>
+#include <vector>
+
+#include "sidestep/io/scenario.hpp"
+#include "sidestep/model/discrete_model.hpp"
+#include "sidestep/model/sphere.hpp"
+#include "sidestep/model/thrust_attitude.hpp"
+#include "sidestep/solver/problem.hpp"
+
+namespace sidestep {
+
+namespace detail {
+
+/// One explicit-Euler step of the thrust-attitude model with its Jacobians, evaluating the
+/// trigonometric functions once (DiscreteModel evaluates them twice, in derivative() and
+/// derivative_jacobians()). Same equations as ThrustAttitude; the tests hold the two equal.
+/// Writes only the entries of A = I + ts df/dx and B = ts df/du that depend on the state:
+/// the constant ones are set once by init_thrust_attitude_euler_jacobians().
+inline void thrust_attitude_euler_step(const ThrustAttitudeParams& prm, double ts,
+                                       const ThrustAttitude::State& x,
+                                       const ThrustAttitude::Input& u, ThrustAttitude::State& next,
+                                       ThrustAttitude::StateMatrix& a,
+                                       ThrustAttitude::InputMatrix& b) {
+  const double phi = x(6), theta = x(7), thrust = u(0);
+  const double cphi = std::cos(phi), sphi = std::sin(phi);
+  const double cth = std::cos(theta), sth = std::sin(theta);
+  next.head<3>() = x.head<3>() + ts * x.segment<3>(3);
+  next(3) = x(3) + ts * (cphi * sth * thrust - prm.drag_x * x(3));
+  next(4) = x(4) + ts * (-sphi * thrust - prm.drag_y * x(4));
+  next(5) = x(5) + ts * (cphi * cth * thrust - prm.drag_z * x(5) - prm.gravity);
+  next(6) = phi + ts * (prm.gain_roll * u(1) - phi) / prm.tau_roll;
+  next(7) = theta + ts * (prm.gain_pitch * u(2) - theta) / prm.tau_pitch;
+  a(3, 6) = -ts * sphi * sth * thrust;
+  a(3, 7) = ts * cphi * cth * thrust;
+  a(4, 6) = -ts * cphi * thrust;
+  a(5, 6) = -ts * sphi * cth * thrust;
+  a(5, 7) = -ts * cphi * sth * thrust;
+  b(3, 0) = ts * cphi * sth;
+  b(4, 0) = -ts * sphi;
+  b(5, 0) = ts * cphi * cth;
+}
+
+/// A' lambda and B' lambda for the thrust-attitude Euler Jacobians, reading only their
+/// non-zeros: A is the identity plus a(i, i+3) = ts (i < 3), the drag terms a(3..5, 3..5)
+/// on the diagonal and the attitude columns a(3..5, 6..7); B has b(3..5, 0), b(6, 1),
+/// b(7, 2). 21 multiply-adds instead of 88 dense, and a short dependency chain between
+/// stages, which is what bounds the adjoint sweep. The tests hold it to finite differences.
+inline void thrust_attitude_euler_transposed_products(const ThrustAttitude::StateMatrix& a,
+                                                      const ThrustAttitude::InputMatrix& b,
+                                                      const ThrustAttitude::State& lambda,
+                                                      ThrustAttitude::State& a_part,
+                                                      ThrustAttitude::Input& b_part) {
+  a_part(0) = lambda(0);
+  a_part(1) = lambda(1);
+  a_part(2) = lambda(2);
+  a_part(3) = a(0, 3) * lambda(0) + a(3, 3) * lambda(3);
+  a_part(4) = a(1, 4) * lambda(1) + a(4, 4) * lambda(4);
+  a_part(5) = a(2, 5) * lambda(2) + a(5, 5) * lambda(5);
+  a_part(6) = a(3, 6) * lambda(3) + a(4, 6) * lambda(4) + a(5, 6) * lambda(5) +
+              a(6, 6) * lambda(6);
+  a_part(7) = a(3, 7) * lambda(3) + a(5, 7) * lambda(5) + a(7, 7) * lambda(7);
+  b_part(0) = b(3, 0) * lambda(3) + b(4, 0) * lambda(4) + b(5, 0) * lambda(5);
+  b_part(1) = b(6, 1) * lambda(6);
+  b_part(2) = b(7, 2) * lambda(7);
+}
+
+/// The state-independent entries of the thrust-attitude Euler Jacobians (see above).
+inline void init_thrust_attitude_euler_jacobians(const ThrustAttitudeParams& prm, double ts,
+                                                 ThrustAttitude::StateMatrix& a,
+                                                 ThrustAttitude::InputMatrix& b) {
+  a.setIdentity();
+  a(0, 3) = ts;
+  a(1, 4) = ts;
+  a(2, 5) = ts;
+  a(3, 3) = 1.0 - ts * prm.drag_x;
+  a(4, 4) = 1.0 - ts * prm.drag_y;
+  a(5, 5) = 1.0 - ts * prm.drag_z;
+  a(6, 6) = 1.0 - ts / prm.tau_roll;
+  a(7, 7) = 1.0 - ts / prm.tau_pitch;
+  b.setZero();
+  b(6, 1) = ts * prm.gain_roll / prm.tau_roll;
+  b(7, 2) = ts * prm.gain_pitch / prm.tau_pitch;
+}
+
+}  // namespace detail
+
+template <ContinuousModel Model>
+class NmpcProblem {
+ public:
+  using Discrete = DiscreteModel<Model>;
+  using State = typename Model::State;
+  using Input = typename Model::Input;
+  using StateMatrix = typename Model::StateMatrix;
+  using InputMatrix = typename Model::InputMatrix;
+  static constexpr int kNx = Model::kNx;
+  static constexpr int kNu = Model::kNu;
+  static_assert(kNx >= 6, "the cost and the obstacles need p (3) and v (3) as the first states");
+
+  /// Sizes every workspace: the horizon N (>= 1) and at most `max_spheres` (>= 0) obstacles
+  /// per solve. u_ref starts as the model's hover input; x0 and p*_k start at zero.
+  /// Throws std::invalid_argument for N < 1, max_spheres < 0, a negative or non-finite
+  /// weight, or input bounds that are non-finite or have min > max.
+  NmpcProblem(const Discrete& model, int horizon, const CostWeights& weights,
+              const Input& input_min, const Input& input_max, int max_spheres)
+      : model_(model),
+        horizon_(horizon),
+        weights_(weights),
+        sphere_capacity_(max_spheres),
+        input_reference_(model.model().hover_input()) {
+    if (horizon < 1) throw std::invalid_argument("NmpcProblem: horizon must be >= 1");
+    if (max_spheres < 0) throw std::invalid_argument("NmpcProblem: max_spheres must be >= 0");
+    for (const double w : {weights.position, weights.velocity, weights.input,
+                           weights.terminal_position, weights.terminal_velocity}) {
+      if (!(std::isfinite(w) && w >= 0.0)) {
+        throw std::invalid_argument("NmpcProblem: cost weights must be finite and >= 0");
+      }
+    }
+    if (!(input_min.allFinite() && input_max.allFinite())) {
+      throw std::invalid_argument("NmpcProblem: input bounds must be finite");
+    }
+    if ((input_min.array() > input_max.array()).any()) {
+      throw std::invalid_argument("NmpcProblem: input bounds need min <= max");
+    }
+    lower_ = input_min.replicate(horizon, 1);
+    upper_ = input_max.replicate(horizon, 1);
+    states_.assign(horizon + 1, State::Zero());
+    references_.assign(horizon + 1, Eigen::Vector3d::Zero());
+    state_gradients_.assign(horizon + 1, State::Zero());
+    state_jacobians_.assign(horizon, StateMatrix::Identity());
+    input_jacobians_.assign(horizon, InputMatrix::Zero());
+    keep_out_radius_sq_.assign(max_spheres, 0.0);
+    stage_centers_.assign(static_cast<std::size_t>(horizon) * max_spheres,
+                          Eigen::Vector3d::Zero());
+    if constexpr (std::is_same_v<Model, ThrustAttitude>) {
+      if (model.integrator() == Integrator::Euler) {
+        for (int k = 0; k < horizon; ++k) {
+          detail::init_thrust_attitude_euler_jacobians(model.model().params,
+                                                       model.sample_time(), state_jacobians_[k],
+                                                       input_jacobians_[k]);
+        }
+      }
+    }
+  }
+
+  // ---- sizes and bounds (AlmProblem) ----
+
+  int horizon() const { return horizon_; }
+  int num_variables() const { return kNu * horizon_; }
+  /// m = N M for the M spheres of the last set_obstacles().
+  int num_constraints() const { return horizon_ * num_spheres_; }
+  /// The largest m any solve can have (N times the sphere capacity): size solvers by this.
+  int max_constraints() const { return horizon_ * sphere_capacity_; }
+  int num_spheres() const { return num_spheres_; }
+  int sphere_capacity() const { return sphere_capacity_; }
+  const Eigen::VectorXd& lower_bounds() const { return lower_; }  // n
+  const Eigen::VectorXd& upper_bounds() const { return upper_; }  // n
+  const Discrete& model() const { return model_; }
+  const CostWeights& weights() const { return weights_; }
+
+  // ---- per-solve data (allocation-free) ----
+
+  /// x_0, the state the prediction starts from.
+  void set_initial_state(const State& x0) { states_[0] = x0; }
+  const State& initial_state() const { return states_[0]; }
+
+  /// The same target position p* (m) for every stage k = 0..N.
+  void set_reference(const Eigen::Vector3d& target) {
+    std::fill(references_.begin(), references_.end(), target);
+  }
+  /// p*_k (m) for one stage, 0 <= stage <= N.
+  void set_reference(int stage, const Eigen::Vector3d& target) {
+    assert(stage >= 0 && stage <= horizon_);
+    references_[stage] = target;
+  }
+  /// p*_0..p*_N (m) at once; `targets` holds N + 1 positions.
+  void set_references(std::span<const Eigen::Vector3d> targets) {
+    assert(static_cast<int>(targets.size()) == horizon_ + 1);
+    std::copy(targets.begin(), targets.end(), references_.begin());
+  }
+  const Eigen::Vector3d& reference(int stage) const { return references_[stage]; }
+
+  /// u_ref of the input cost (defaults to the model's hover input).
+  void set_input_reference(const Input& u_ref) { input_reference_ = u_ref; }
+  const Input& input_reference() const { return input_reference_; }
+
+  /// The obstacles of this solve, seen at time t0 (s): stage k = 1..N keeps out of the
+  /// sphere of radius r_j + safety_margin (m) around c_j(t0 + k ts). Takes the first
+  /// min(spheres.size(), sphere_capacity()) spheres, in order (sphere j of the constraint
+  /// layout is spheres[j]), and returns how many it took. Changes num_constraints().
+  int set_obstacles(std::span<const Sphere> spheres, double t0, double safety_margin) {
+    num_spheres_ = std::min(static_cast<int>(spheres.size()), sphere_capacity_);
+    const double ts = model_.sample_time();
+    for (int j = 0; j < num_spheres_; ++j) {
+      const Sphere& sphere = spheres[j];
+      const double keep_out_radius = sphere.radius + safety_margin;
+      keep_out_radius_sq_[j] = keep_out_radius * keep_out_radius;
+      for (int k = 1; k <= horizon_; ++k) {
+        stage_centers_[constraint_index(k, j)] = sphere.center_at(t0 + k * ts);
+      }
+    }
+    return num_spheres_;
+  }
+  void clear_obstacles() { num_spheres_ = 0; }
+
+  /// Index of the constraint of stage k (1..N) and active sphere j (0..M-1) in c and y.
+  int constraint_index(int stage, int sphere) const {
+    return (stage - 1) * num_spheres_ + sphere;
+  }
+
+  // ---- evaluations (AlmProblem; const, allocation-free, never throw) ----
+  // Each one simulates from x_0 and leaves x_0..x_N in predicted_states().
+  // y must hold num_constraints() multipliers (>= 0); rho > 0.
+
+  /// f(z), the plain cost.
+  double cost(ConstVectorRef z) const { return rollout(z); }
+
+  /// psi(z; y, rho); equals f(z) when m == 0. No Jacobians are computed.
+  double augmented_cost(ConstVectorRef z, ConstVectorRef y, double rho) const {
+    const double f = rollout(z);
+    return f + penalty<false>(y, rho);
+  }
+
+  /// Writes grad psi (n) to `grad` and returns psi(z; y, rho).
+  double augmented_cost_gradient(ConstVectorRef z, ConstVectorRef y, double rho,
+                                 VectorRef grad) const {
+    const double f = rollout_with_jacobians(z);
+    const double psi = f + penalty<true>(y, rho);
+    adjoint_sweep(z, grad);
+    return psi;
+  }
+
+  /// Writes c(z) (m, layout above) to `c`; c_i > 0 is a violation (m^2).
+  void constraints(ConstVectorRef z, VectorRef c) const {
+    rollout(z);
+    for (int k = 1; k <= horizon_; ++k) {
+      const Eigen::Vector3d p = states_[k].template head<3>();
+      for (int j = 0; j < num_spheres_; ++j) {
+        const int i = constraint_index(k, j);
+        c(i) = keep_out_radius_sq_[j] - (p - stage_centers_[i]).squaredNorm();
+      }
+    }
+  }
+
+  /// x_0..x_N (N + 1 states) of the last evaluation, for logging and the warm start.
+  std::span<const State> predicted_states() const { return states_; }
+
+  // ---- warm start between controller steps ----
+
+  /// z <- [u_1; ...; u_{N-1}; u_{N-1}]: the previous solution advanced by one stage.
+  void shift_inputs(VectorRef z) const {
+    for (int k = 0; k + 1 < horizon_; ++k) {
+      z.template segment<kNu>(kNu * k) = z.template segment<kNu>(kNu * (k + 1));
+    }
+  }
+
+  /// y <- the multipliers advanced by one stage: stage k takes those of stage k + 1 and
+  /// stage N keeps its own. Only meaningful if the spheres are passed in the same order.
+  void shift_multipliers(VectorRef y) const {
+    const int shifted = (horizon_ - 1) * num_spheres_;
+    for (int i = 0; i < shifted; ++i) y(i) = y(i + num_spheres_);
+  }
+
+ private:
+  static Input input(ConstVectorRef z, int k) { return z.template segment<kNu>(kNu * k); }
+
+  /// l_k (k < N) or Phi (k == N) at the stored state x_k; u enters only through l_k.
+  double state_cost(int k, double position_weight, double velocity_weight) const {
+    const State& x = states_[k];
+    return position_weight * (x.template head<3>() - references_[k]).squaredNorm() +
+           velocity_weight * x.template segment<3>(3).squaredNorm();
+  }
+
+  double input_cost(const Input& u) const {
+    return weights_.input * (u - input_reference_).squaredNorm();
+  }
+
+  double terminal_cost() const {
+    return state_cost(horizon_, weights_.terminal_position, weights_.terminal_velocity);
+  }
+
+  /// Simulates x_1..x_N from x_0 and returns f(z).
+  double rollout(ConstVectorRef z) const {
+    double f = 0.0;
+    for (int k = 0; k < horizon_; ++k) {
+      const Input u = input(z, k);
+      f += state_cost(k, weights_.position, weights_.velocity) + input_cost(u);
+      states_[k + 1] = model_.step(states_[k], u);
+    }
+    return f + terminal_cost();
+  }
+
+  /// d l_k / dx_k (k < N) or dPhi/dx_N (k == N) at the stored state x_k.
+  void store_state_cost_gradient(int k, double position_weight, double velocity_weight) const {
+    const State& x = states_[k];
+    State& gradient = state_gradients_[k];
+    gradient.template head<3>() = (2.0 * position_weight) * (x.template head<3>() - references_[k]);
+    gradient.template segment<3>(3) = (2.0 * velocity_weight) * x.template segment<3>(3);
+    gradient.template tail<kNx - 6>().setZero();
+  }
+
+  /// As rollout(), also storing A_k = df_d/dx and B_k = df_d/du at (x_k, u_k) and the
+  /// state-cost gradients (k = 1..N), so that the adjoint sweep is products and sums only.
+  double rollout_with_jacobians(ConstVectorRef z) const {
+    double f = 0.0;
+    for (int k = 0; k < horizon_; ++k) {
+      const Input u = input(z, k);
+      f += state_cost(k, weights_.position, weights_.velocity) + input_cost(u);
+      if (k > 0) store_state_cost_gradient(k, weights_.position, weights_.velocity);
+      step_with_jacobians(k, u);
+    }
+    store_state_cost_gradient(horizon_, weights_.terminal_position, weights_.terminal_velocity);
+    return f + terminal_cost();
+  }
+
+  void step_with_jacobians(int k, const Input& u) const {
+    if constexpr (std::is_same_v<Model, ThrustAttitude>) {
+      if (model_.integrator() == Integrator::Euler) {
+        detail::thrust_attitude_euler_step(model_.model().params, model_.sample_time(),
+                                           states_[k], u, states_[k + 1], state_jacobians_[k],
+                                           input_jacobians_[k]);
+        return;
+      }
+    }
+    model_.step_with_jacobians(states_[k], u, states_[k + 1], state_jacobians_[k],
+                               input_jacobians_[k]);
+  }
+
+  /// The augmented-Lagrangian term 1/(2 rho) sum_i (max(0, y_i + rho c_i)^2 - y_i^2) at the
+  /// stored states. With kAddGradient it also adds, per stage k, the gradient of that term
+  /// with respect to p_k, sum_j mu_kj dc_kj/dp_k = -2 sum_j mu_kj (p_k - c_kj), into the
+  /// stored state-cost gradient.
+  template <bool kAddGradient>
+  double penalty(ConstVectorRef y, double rho) const {
+    if (num_spheres_ == 0) return 0.0;
+    double sum = 0.0;
+    for (int k = 1; k <= horizon_; ++k) {
+      const Eigen::Vector3d p = states_[k].template head<3>();
+      Eigen::Vector3d gradient = Eigen::Vector3d::Zero();
+      for (int j = 0; j < num_spheres_; ++j) {
+        const int i = constraint_index(k, j);
+        const Eigen::Vector3d offset = p - stage_centers_[i];
+        const double shifted = y(i) + rho * (keep_out_radius_sq_[j] - offset.squaredNorm());
+        if (shifted > 0.0) {
+          sum += shifted * shifted;
+          if constexpr (kAddGradient) gradient -= (2.0 * shifted) * offset;
+        }
+        sum -= y(i) * y(i);
+      }
+      if constexpr (kAddGradient) state_gradients_[k].template head<3>() += gradient;
+    }
+    return sum / (2.0 * rho);
+  }
+
+  /// grad psi from the stored Jacobians and state gradients.
+  void adjoint_sweep(ConstVectorRef z, VectorRef grad) const {
+    State lambda = state_gradients_[horizon_];  // dpsi/dx_{k+1}, from k = N-1 down to 0
+    State state_part;  // A_k' lambda
+    Input input_part;  // B_k' lambda
+    for (int k = horizon_ - 1; k >= 0; --k) {
+      transposed_products(k, lambda, state_part, input_part);
+      grad.template segment<kNu>(kNu * k) =
+          (2.0 * weights_.input) * (input(z, k) - input_reference_) + input_part;
+      if (k == 0) break;
+      lambda = state_part + state_gradients_[k];
+    }
+  }
+
+  /// a_part = A_k' lambda, b_part = B_k' lambda.
+  void transposed_products(int k, const State& lambda, State& a_part, Input& b_part) const {
+    if constexpr (std::is_same_v<Model, ThrustAttitude>) {
+      if (model_.integrator() == Integrator::Euler) {
+        detail::thrust_attitude_euler_transposed_products(
+            state_jacobians_[k], input_jacobians_[k], lambda, a_part, b_part);
+        return;
+      }
+    }
+    a_part.noalias() = state_jacobians_[k].transpose().lazyProduct(lambda);
+    b_part.noalias() = input_jacobians_[k].transpose().lazyProduct(lambda);
+  }
+
+  Discrete model_;
+  int horizon_;
+  CostWeights weights_;
+  int sphere_capacity_;
+  int num_spheres_ = 0;  // M, active spheres of this solve
+  Input input_reference_;
+  Eigen::VectorXd lower_;  // n = nu N
+  Eigen::VectorXd upper_;  // n
+  std::vector<Eigen::Vector3d> references_;        // N + 1: p*_k (m)
+  std::vector<double> keep_out_radius_sq_;         // capacity: (r_j + r_s)^2 (m^2)
+  std::vector<Eigen::Vector3d> stage_centers_;     // N capacity, at constraint_index(k, j): c_j(t0 + k ts) (m)
+  mutable std::vector<State> states_;              // N + 1: x_0..x_N
+  mutable std::vector<StateMatrix> state_jacobians_;  // N: A_k (nx x nx)
+  mutable std::vector<InputMatrix> input_jacobians_;  // N: B_k (nx x nu)
+  mutable std::vector<State> state_gradients_;     // N + 1: dpsi/dx_k excluding the dynamics (index 0 unused)
+};
+
+}  // namespace sidestep

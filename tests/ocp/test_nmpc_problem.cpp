@@ -1,0 +1,441 @@
+// NmpcProblem (ocp/nmpc_problem.hpp) against independent references written here: a naive
+// simulation with DiscreteModel::step, the sphere distances at the predicted centres, the
+// Rockafellar formula, and central finite differences of psi for the gradient.
+
+#include "sidestep/ocp/nmpc_problem.hpp"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Core>
+#include <cmath>
+#include <cstdio>
+#include <random>
+#include <string>
+#include <vector>
+
+namespace sidestep {
+namespace {
+
+static_assert(AlmProblem<NmpcProblem<ThrustAttitude>>);
+static_assert(AlmProblem<NmpcProblem<DoubleIntegrator>>);
+
+constexpr int kHorizon = 12;
+constexpr double kTimeNow = 3.7;  // t0 (s): non-zero so that moving centres depend on it
+
+// Every weight non-zero so that every term of the cost is exercised.
+CostWeights test_weights() {
+  CostWeights w;
+  w.position = 3.0;
+  w.velocity = 0.5;
+  w.input = 0.2;
+  w.terminal_position = 10.0;
+  w.terminal_velocity = 1.5;
+  return w;
+}
+
+DiscreteModel<ThrustAttitude> thrust_attitude(Integrator integrator) {
+  return DiscreteModel<ThrustAttitude>(ThrustAttitude{}, integrator, 0.05);
+}
+
+DiscreteModel<DoubleIntegrator> double_integrator(Integrator integrator) {
+  return DiscreteModel<DoubleIntegrator>(DoubleIntegrator{}, integrator, 0.1);
+}
+
+NmpcProblem<ThrustAttitude> make_problem(const DiscreteModel<ThrustAttitude>& model,
+                                         int max_spheres) {
+  return NmpcProblem<ThrustAttitude>(model, kHorizon, test_weights(),
+                                     Eigen::Vector3d(5.0, -0.35, -0.35),
+                                     Eigen::Vector3d(13.5, 0.35, 0.35), max_spheres);
+}
+
+NmpcProblem<DoubleIntegrator> make_problem(const DiscreteModel<DoubleIntegrator>& model,
+                                           int max_spheres) {
+  return NmpcProblem<DoubleIntegrator>(model, kHorizon, test_weights(),
+                                       Eigen::Vector3d(-2.0, -1.5, -1.0),
+                                       Eigen::Vector3d(2.0, 1.5, 3.0), max_spheres);
+}
+
+/// A state with p, v (and the attitude, if any) drawn at random.
+template <class State>
+State random_state(std::mt19937& rng) {
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  State x;
+  for (int i = 0; i < x.size(); ++i) x(i) = unit(rng);
+  x.template head<3>() *= 5.0;                    // m
+  x.template segment<3>(3) *= 2.0;                // m/s
+  if (x.size() > 6) x.tail(x.size() - 6) *= 0.3;  // rad
+  return x;
+}
+
+Eigen::VectorXd random_inputs(const Eigen::VectorXd& lo, const Eigen::VectorXd& hi,
+                              std::mt19937& rng) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  Eigen::VectorXd z(lo.size());
+  for (int i = 0; i < z.size(); ++i) z(i) = lo(i) + unit(rng) * (hi(i) - lo(i));
+  return z;
+}
+
+/// x_0..x_N by repeated DiscreteModel::step (the reference simulation).
+template <class Model>
+std::vector<typename Model::State> simulate(const DiscreteModel<Model>& model,
+                                            const typename Model::State& x0,
+                                            const Eigen::VectorXd& z) {
+  std::vector<typename Model::State> x{x0};
+  for (int k = 0; k < kHorizon; ++k) {
+    x.push_back(model.step(x.back(), z.segment<3>(3 * k)));
+  }
+  return x;
+}
+
+/// SPEC 1's cost, term by term, on the reference simulation.
+template <class Model>
+double naive_cost(const DiscreteModel<Model>& model, const typename Model::State& x0,
+                  const Eigen::VectorXd& z, const std::vector<Eigen::Vector3d>& targets,
+                  const Eigen::Vector3d& u_ref) {
+  const CostWeights w = test_weights();
+  const auto x = simulate(model, x0, z);
+  double f = 0.0;
+  for (int k = 0; k < kHorizon; ++k) {
+    const Eigen::Vector3d p = x[k].template head<3>(), v = x[k].template segment<3>(3);
+    const Eigen::Vector3d u = z.segment<3>(3 * k);
+    f += w.position * (p - targets[k]).squaredNorm() + w.velocity * v.squaredNorm() +
+         w.input * (u - u_ref).squaredNorm();
+  }
+  const Eigen::Vector3d p = x[kHorizon].template head<3>(), v = x[kHorizon].template segment<3>(3);
+  return f + w.terminal_position * (p - targets[kHorizon]).squaredNorm() +
+         w.terminal_velocity * v.squaredNorm();
+}
+
+/// c_{kj} = (r_j + r_s)^2 - ||p_k - c_j(t0 + k ts)||^2, laid out k-major.
+template <class Model>
+Eigen::VectorXd naive_constraints(const DiscreteModel<Model>& model,
+                                  const typename Model::State& x0, const Eigen::VectorXd& z,
+                                  const std::vector<Sphere>& spheres, double t0,
+                                  double safety_margin) {
+  const auto x = simulate(model, x0, z);
+  const int m = static_cast<int>(spheres.size());
+  Eigen::VectorXd c(kHorizon * m);
+  for (int k = 1; k <= kHorizon; ++k) {
+    const double t = t0 + k * model.sample_time();
+    for (int j = 0; j < m; ++j) {
+      const Sphere& s = spheres[j];
+      const Eigen::Vector3d center = s.center + t * s.velocity;
+      c((k - 1) * m + j) = std::pow(s.radius + safety_margin, 2) -
+                           (x[k].template head<3>() - center).squaredNorm();
+    }
+  }
+  return c;
+}
+
+/// Stage-dependent targets p*_0..p*_N, as guidance would give them.
+std::vector<Eigen::Vector3d> random_targets(std::mt19937& rng) {
+  std::uniform_real_distribution<double> unit(-3.0, 3.0);
+  std::vector<Eigen::Vector3d> targets;
+  for (int k = 0; k <= kHorizon; ++k) targets.emplace_back(unit(rng), unit(rng), unit(rng));
+  return targets;
+}
+
+/// Spheres around the nominal trajectory: sphere j is centred near p at an anchor stage and
+/// reaches about two stages away, so some stages are inside it (c > 0) and the rest are not.
+/// A moving sphere passes through the same point at the anchor time.
+template <class State>
+std::vector<Sphere> spheres_near(const std::vector<State>& x, int count, bool moving,
+                                 double ts, double safety_margin, std::mt19937& rng) {
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  std::vector<Sphere> spheres;
+  for (int j = 0; j < count; ++j) {
+    const int anchor = 2 + (j * (kHorizon - 4)) / std::max(count - 1, 1);
+    const double t_anchor = kTimeNow + anchor * ts;
+    const Eigen::Vector3d center_at_anchor =
+        x[anchor].template head<3>() + 0.02 * Eigen::Vector3d(unit(rng), unit(rng), unit(rng));
+    const double reach = (x[anchor + 2].template head<3>() - center_at_anchor).norm() + 1e-3;
+    Sphere s;
+    s.velocity = moving ? Eigen::Vector3d(unit(rng), unit(rng), unit(rng)) : Eigen::Vector3d::Zero();
+    s.center = center_at_anchor - t_anchor * s.velocity;
+    s.radius = reach - safety_margin;
+    spheres.push_back(s);
+  }
+  return spheres;
+}
+
+std::string scientific(double value) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.2e", value);
+  return text;
+}
+
+/// grad psi by central differences of augmented_cost.
+template <class Problem>
+Eigen::VectorXd finite_difference_gradient(const Problem& problem, const Eigen::VectorXd& z,
+                                           const Eigen::VectorXd& y, double rho) {
+  Eigen::VectorXd gradient(z.size());
+  Eigen::VectorXd probe = z;
+  for (int i = 0; i < z.size(); ++i) {
+    const double h = 1e-6 * std::max(1.0, std::abs(z(i)));
+    probe(i) = z(i) + h;
+    const double up = problem.augmented_cost(probe, y, rho);
+    probe(i) = z(i) - h;
+    const double down = problem.augmented_cost(probe, y, rho);
+    probe(i) = z(i);
+    gradient(i) = (up - down) / (2.0 * h);
+  }
+  return gradient;
+}
+
+/// For 0, 1 and 3 static or moving spheres, with some constraints active and some not:
+/// the adjoint gradient against finite differences, and psi against the Rockafellar formula
+/// evaluated on the naive constraints. Returns the worst relative gradient error.
+template <class Model>
+double check_gradient(const DiscreteModel<Model>& model, std::uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  constexpr double kRho = 10.0;
+  constexpr double kSafetyMargin = 0.05;
+  double worst = 0.0;
+  for (const int count : {0, 1, 3}) {
+    for (const bool moving : {false, true}) {
+      if (count == 0 && moving) continue;
+      SCOPED_TRACE("spheres " + std::to_string(count) + (moving ? " moving" : " static"));
+      auto problem = make_problem(model, 3);
+      const auto x0 = random_state<typename Model::State>(rng);
+      const auto targets = random_targets(rng);
+      const Eigen::VectorXd z = random_inputs(problem.lower_bounds(), problem.upper_bounds(), rng);
+      problem.set_initial_state(x0);
+      for (int k = 0; k <= kHorizon; ++k) problem.set_reference(k, targets[k]);
+
+      const auto nominal = simulate(model, x0, z);
+      const auto spheres =
+          spheres_near(nominal, count, moving, model.sample_time(), kSafetyMargin, rng);
+      EXPECT_EQ(problem.set_obstacles(spheres, kTimeNow, kSafetyMargin), count);
+      EXPECT_EQ(problem.num_constraints(), kHorizon * count);
+
+      // Half the multipliers zero, half positive: active = y + rho c > 0.
+      const Eigen::VectorXd c =
+          naive_constraints(model, x0, z, spheres, kTimeNow, kSafetyMargin);
+      Eigen::VectorXd y(c.size());
+      int active = 0;
+      double penalty = 0.0;
+      for (int i = 0; i < y.size(); ++i) {
+        y(i) = (i % 2 == 0) ? 0.0 : 2.0 * unit(rng);
+        const double shifted = std::max(0.0, y(i) + kRho * c(i));
+        active += shifted > 0.0 ? 1 : 0;
+        penalty += (shifted * shifted - y(i) * y(i)) / (2.0 * kRho);
+      }
+      if (count > 0) {
+        EXPECT_GT(active, 0);
+        EXPECT_LT(active, y.size());
+      }
+
+      const double f = naive_cost(model, x0, z, targets, model.model().hover_input());
+      const double psi = problem.augmented_cost(z, y, kRho);
+      EXPECT_NEAR(psi, f + penalty, 1e-11 * std::abs(f + penalty));
+
+      Eigen::VectorXd gradient(z.size());
+      const double psi_from_gradient = problem.augmented_cost_gradient(z, y, kRho, gradient);
+      EXPECT_NEAR(psi_from_gradient, psi, 1e-12 * std::abs(psi));
+      const Eigen::VectorXd reference = finite_difference_gradient(problem, z, y, kRho);
+      const double error = (gradient - reference).norm() / reference.norm();
+      EXPECT_LE(error, 1e-6) << "adjoint " << gradient.transpose() << "\nfinite differences "
+                             << reference.transpose();
+      worst = std::max(worst, error);
+    }
+  }
+  return worst;
+}
+
+TEST(NmpcProblem, GradientMatchesFiniteDifferencesDoubleIntegratorEuler) {
+  const double error = check_gradient(double_integrator(Integrator::Euler), 11);
+  RecordProperty("worst_relative_error", scientific(error));
+  EXPECT_LE(error, 1e-6);
+}
+
+TEST(NmpcProblem, GradientMatchesFiniteDifferencesDoubleIntegratorExact) {
+  const double error = check_gradient(double_integrator(Integrator::Exact), 12);
+  RecordProperty("worst_relative_error", scientific(error));
+  EXPECT_LE(error, 1e-6);
+}
+
+TEST(NmpcProblem, GradientMatchesFiniteDifferencesThrustAttitudeEuler) {
+  const double error = check_gradient(thrust_attitude(Integrator::Euler), 13);
+  RecordProperty("worst_relative_error", scientific(error));
+  EXPECT_LE(error, 1e-6);
+}
+
+TEST(NmpcProblem, GradientMatchesFiniteDifferencesThrustAttitudeRk4) {
+  const double error = check_gradient(thrust_attitude(Integrator::Rk4), 14);
+  RecordProperty("worst_relative_error", scientific(error));
+  EXPECT_LE(error, 1e-6);
+}
+
+/// cost() and the states it leaves behind against the naive simulation, for every model and
+/// integrator, with per-stage targets and a non-hover input reference.
+template <class Model>
+void check_cost(const DiscreteModel<Model>& model, std::uint32_t seed) {
+  std::mt19937 rng(seed);
+  auto problem = make_problem(model, 0);
+  const auto x0 = random_state<typename Model::State>(rng);
+  const auto targets = random_targets(rng);
+  const Eigen::Vector3d u_ref = model.model().hover_input() + Eigen::Vector3d(0.3, -0.1, 0.05);
+  const Eigen::VectorXd z = random_inputs(problem.lower_bounds(), problem.upper_bounds(), rng);
+  problem.set_initial_state(x0);
+  problem.set_references(targets);
+  problem.set_input_reference(u_ref);
+
+  const double f = naive_cost(model, x0, z, targets, u_ref);
+  EXPECT_NEAR(problem.cost(z), f, 1e-12 * std::abs(f));
+
+  const auto x = simulate(model, x0, z);
+  Eigen::VectorXd gradient(z.size());
+  problem.augmented_cost_gradient(z, Eigen::VectorXd(), 1.0, gradient);
+  ASSERT_EQ(problem.predicted_states().size(), x.size());
+  for (int k = 0; k <= kHorizon; ++k) {
+    EXPECT_LE((problem.predicted_states()[k] - x[k]).norm(), 1e-12 * (1.0 + x[k].norm()))
+        << "stage " << k;
+  }
+}
+
+TEST(NmpcProblem, CostAndPredictedStatesMatchNaiveSimulation) {
+  check_cost(double_integrator(Integrator::Euler), 21);
+  check_cost(double_integrator(Integrator::Exact), 22);
+  check_cost(thrust_attitude(Integrator::Euler), 23);
+  check_cost(thrust_attitude(Integrator::Rk4), 24);
+}
+
+TEST(NmpcProblem, AugmentedCostEqualsCostWithoutConstraints) {
+  std::mt19937 rng(31);
+  const auto model = thrust_attitude(Integrator::Euler);
+  auto problem = make_problem(model, 4);
+  problem.set_initial_state(random_state<ThrustAttitude::State>(rng));
+  problem.set_reference(Eigen::Vector3d(2.0, 10.0, 5.0));
+  const Eigen::VectorXd z = random_inputs(problem.lower_bounds(), problem.upper_bounds(), rng);
+  ASSERT_EQ(problem.num_constraints(), 0);
+  const Eigen::VectorXd no_multipliers;
+  Eigen::VectorXd gradient(z.size());
+  const double f = problem.cost(z);
+  EXPECT_EQ(problem.augmented_cost(z, no_multipliers, 7.0), f);
+  EXPECT_EQ(problem.augmented_cost_gradient(z, no_multipliers, 7.0, gradient), f);
+}
+
+/// The fused thrust-attitude Euler step (one sin/cos per stage) equals DiscreteModel's.
+TEST(NmpcProblem, FusedThrustAttitudeEulerStepMatchesDiscreteModel) {
+  std::mt19937 rng(41);
+  const auto model = thrust_attitude(Integrator::Euler);
+  ThrustAttitude::StateMatrix a, a_ref;
+  ThrustAttitude::InputMatrix b, b_ref;
+  detail::init_thrust_attitude_euler_jacobians(model.model().params, model.sample_time(), a, b);
+  for (int trial = 0; trial < 20; ++trial) {
+    const auto x = random_state<ThrustAttitude::State>(rng);
+    const ThrustAttitude::Input u(rng() % 9 + 5.0, 0.3 * std::sin(trial), -0.2 * std::cos(trial));
+    ThrustAttitude::State next, next_ref;
+    detail::thrust_attitude_euler_step(model.model().params, model.sample_time(), x, u, next, a, b);
+    model.step_with_jacobians(x, u, next_ref, a_ref, b_ref);
+    EXPECT_LE((next - next_ref).norm(), 1e-14 * next_ref.norm());
+    EXPECT_LE((a - a_ref).norm(), 1e-15 * a_ref.norm());
+    EXPECT_LE((b - b_ref).norm(), 1e-15 * (1.0 + b_ref.norm()));
+  }
+}
+
+TEST(NmpcProblem, ConstraintsMatchSphereDistancesAtPredictedCentres) {
+  std::mt19937 rng(51);
+  const auto model = thrust_attitude(Integrator::Rk4);
+  auto problem = make_problem(model, 3);
+  const auto x0 = random_state<ThrustAttitude::State>(rng);
+  const Eigen::VectorXd z = random_inputs(problem.lower_bounds(), problem.upper_bounds(), rng);
+  problem.set_initial_state(x0);
+  const auto spheres = spheres_near(simulate(model, x0, z), 3, true, model.sample_time(), 0.3, rng);
+  ASSERT_EQ(problem.set_obstacles(spheres, kTimeNow, 0.3), 3);
+  Eigen::VectorXd c(problem.num_constraints());
+  problem.constraints(z, c);
+  const Eigen::VectorXd reference = naive_constraints(model, x0, z, spheres, kTimeNow, 0.3);
+  EXPECT_LE((c - reference).norm(), 1e-12 * reference.norm());
+  for (int k = 1; k <= kHorizon; ++k) {
+    for (int j = 0; j < 3; ++j) {
+      EXPECT_EQ(c(problem.constraint_index(k, j)), c((k - 1) * 3 + j));
+    }
+  }
+}
+
+// GIVEN a double integrator resting at the origin, a sphere that was at the origin at t = 0
+// and moves along x at 1 m/s, seen at t0 = 2 s with ts = 0.1 s
+// WHEN the constraints are evaluated
+// THEN stage k uses the centre at t0 + k ts, i.e. c_k = (r + r_s)^2 - (2 + 0.1 k)^2.
+TEST(NmpcProblem, StageKUsesSphereCentreAtTimeT0PlusKTs) {
+  auto problem = make_problem(double_integrator(Integrator::Euler), 1);
+  problem.set_initial_state(DoubleIntegrator::State::Zero());
+  Sphere sphere;
+  sphere.center = Eigen::Vector3d::Zero();
+  sphere.velocity = Eigen::Vector3d(1.0, 0.0, 0.0);
+  sphere.radius = 2.5;
+  ASSERT_EQ(problem.set_obstacles(std::span<const Sphere>(&sphere, 1), 2.0, 0.5), 1);
+  Eigen::VectorXd c(problem.num_constraints());
+  problem.constraints(Eigen::VectorXd::Zero(problem.num_variables()), c);
+  ASSERT_EQ(c.size(), kHorizon);
+  for (int k = 1; k <= kHorizon; ++k) {
+    EXPECT_NEAR(c(k - 1), 9.0 - std::pow(2.0 + 0.1 * k, 2), 1e-12) << "stage " << k;
+  }
+}
+
+TEST(NmpcProblem, ShiftMultipliersMovesStageKPlusOneToK) {
+  auto problem = make_problem(double_integrator(Integrator::Euler), 3);
+  const std::vector<Sphere> spheres(3);
+  ASSERT_EQ(problem.set_obstacles(spheres, 0.0, 0.5), 3);
+  Eigen::VectorXd y(problem.num_constraints());
+  for (int k = 1; k <= kHorizon; ++k) {
+    for (int j = 0; j < 3; ++j) y(problem.constraint_index(k, j)) = 100.0 * k + j;
+  }
+  problem.shift_multipliers(y);
+  for (int k = 1; k <= kHorizon; ++k) {
+    const int source_stage = std::min(k + 1, kHorizon);  // the last stage keeps its own
+    for (int j = 0; j < 3; ++j) {
+      EXPECT_EQ(y(problem.constraint_index(k, j)), 100.0 * source_stage + j);
+    }
+  }
+}
+
+TEST(NmpcProblem, ShiftInputsMovesStageKPlusOneToKAndRepeatsTheLast) {
+  auto problem = make_problem(thrust_attitude(Integrator::Euler), 0);
+  Eigen::VectorXd z(problem.num_variables());
+  for (int i = 0; i < z.size(); ++i) z(i) = i;
+  problem.shift_inputs(z);
+  for (int k = 0; k < kHorizon; ++k) {
+    const int source_stage = std::min(k + 1, kHorizon - 1);
+    for (int i = 0; i < 3; ++i) EXPECT_EQ(z(3 * k + i), 3.0 * source_stage + i);
+  }
+}
+
+TEST(NmpcProblem, BoundsRepeatTheInputBoundsPerStage) {
+  auto problem = make_problem(thrust_attitude(Integrator::Euler), 0);
+  ASSERT_EQ(problem.num_variables(), 3 * kHorizon);
+  for (int k = 0; k < kHorizon; ++k) {
+    EXPECT_EQ(problem.lower_bounds().segment<3>(3 * k), Eigen::Vector3d(5.0, -0.35, -0.35));
+    EXPECT_EQ(problem.upper_bounds().segment<3>(3 * k), Eigen::Vector3d(13.5, 0.35, 0.35));
+  }
+}
+
+TEST(NmpcProblem, SetObstaclesTakesAtMostTheCapacity) {
+  auto problem = make_problem(thrust_attitude(Integrator::Euler), 2);
+  const std::vector<Sphere> spheres(5);
+  EXPECT_EQ(problem.set_obstacles(spheres, 0.0, 0.5), 2);
+  EXPECT_EQ(problem.num_constraints(), 2 * kHorizon);
+  EXPECT_EQ(problem.max_constraints(), 2 * kHorizon);
+  problem.clear_obstacles();
+  EXPECT_EQ(problem.num_constraints(), 0);
+}
+
+TEST(NmpcProblem, RejectsInvalidSetup) {
+  const auto model = thrust_attitude(Integrator::Euler);
+  const Eigen::Vector3d lo(5.0, -0.35, -0.35), hi(13.5, 0.35, 0.35);
+  EXPECT_THROW(NmpcProblem<ThrustAttitude>(model, 0, test_weights(), lo, hi, 1),
+               std::invalid_argument);
+  EXPECT_THROW(NmpcProblem<ThrustAttitude>(model, 10, test_weights(), hi, lo, 1),
+               std::invalid_argument);
+  EXPECT_THROW(NmpcProblem<ThrustAttitude>(model, 10, test_weights(), lo, hi, -1),
+               std::invalid_argument);
+  CostWeights negative = test_weights();
+  negative.velocity = -1.0;
+  EXPECT_THROW(NmpcProblem<ThrustAttitude>(model, 10, negative, lo, hi, 1),
+               std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace sidestep
