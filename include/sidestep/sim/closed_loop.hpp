@@ -1,0 +1,85 @@
+#pragma once
+// The closed-loop simulator (ARCHITECTURE): truth, sensors, estimator, controller, logging.
+// sim/ owns time and every random number; one seed gives one trajectory.
+
+#include <Eigen/Core>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "sidestep/io/scenario.hpp"
+#include "sidestep/solver/status.hpp"
+
+namespace sidestep {
+
+/// One controller step, one row of trajectory.csv (SPEC 5).
+struct StepRecord {
+  double t = 0.0;                                     ///< s, k * dt
+  Eigen::Vector3d position{Eigen::Vector3d::Zero()};  ///< true p (m)
+  Eigen::Vector3d velocity{Eigen::Vector3d::Zero()};  ///< true v (m/s)
+  Eigen::Vector2d attitude{Eigen::Vector2d::Zero()};  ///< true roll, pitch (rad); thrust_attitude
+  bool has_estimate = false;
+  Eigen::Vector3d est_position{Eigen::Vector3d::Zero()};      ///< m
+  Eigen::Vector3d est_velocity{Eigen::Vector3d::Zero()};      ///< m/s
+  Eigen::Vector3d est_position_std{Eigen::Vector3d::Zero()};  ///< 1-sigma (m)
+  double nees = 0.0;  ///< filter NEES over its full state at this step
+  Eigen::Vector3d u{Eigen::Vector3d::Zero()};  ///< applied from t to t + dt
+  double solve_ms = 0.0;                       ///< wall time of the controller call (ms)
+  SolverStatus status = SolverStatus::Converged;
+  int iterations = 0;
+  double constraint_violation = 0.0;  ///< of the plan (m^2)
+  bool has_gnss = false;
+  Eigen::Vector3d gnss{Eigen::Vector3d::Zero()};  ///< the fix that arrived in this step (m)
+};
+
+/// A whole run, in memory. Obstacle centres are kept flat: row k, obstacle j at (k, 3j..3j+2).
+struct RunLog {
+  std::vector<StepRecord> steps;
+  Eigen::MatrixXd obstacle_centers;  ///< K x 3J true centres (m)
+  /// Predicted positions of each step's plan, (N+1) per step, flattened (m); for the report.
+  std::vector<Eigen::Vector3d> predictions;
+  int prediction_length = 0;  ///< N + 1 (0 when the controller gives none)
+};
+
+struct SolveTimeStats {
+  double median = 0.0, p99 = 0.0, max = 0.0;  ///< ms
+};
+
+struct EstimationSummary {
+  double position_rmse = 0.0;  ///< m, estimate vs truth over all steps
+  double gnss_rmse = 0.0;      ///< m, fixes vs truth (3D error per fix)
+  double nees_mean = 0.0;      ///< over all steps
+};
+
+/// The figures of SPEC 5 summary.json.
+struct RunSummary {
+  std::string scenario;
+  int steps = 0;
+  bool reached = false;
+  std::optional<double> time_to_target;  ///< s
+  double final_position_error = 0.0;     ///< m, at the last logged step
+  bool collision = false;
+  std::optional<double> min_clearance;   ///< m; empty without obstacles
+  double path_length = 0.0;              ///< m, up to time_to_target (or the end)
+  double straight_line_distance = 0.0;   ///< m, start to target
+  int input_bound_violations = 0;        ///< steps with any input outside its bounds
+  SolveTimeStats solve_time_ms{};
+  int deadline_misses = 0;               ///< steps with solve_ms > dt * 1000
+  std::optional<EstimationSummary> estimation;
+  int steps_not_converged = 0;           ///< steps whose status was not `converged`
+  double max_constraint_violation = 0.0; ///< over all steps' plans (m^2)
+};
+
+struct RunResult {
+  RunLog log;
+  RunSummary summary;
+};
+
+/// Fly a validated scenario. Throws std::invalid_argument only for a scenario the loader
+/// would have rejected (e.g. linear_mpc on thrust_attitude).
+RunResult simulate(const Scenario& scenario);
+
+/// The summary figures of a log (SPEC 5); pure function of the scenario and the log.
+RunSummary summarize(const Scenario& scenario, const RunLog& log);
+
+}  // namespace sidestep

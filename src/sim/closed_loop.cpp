@@ -1,0 +1,158 @@
+#include "sidestep/sim/closed_loop.hpp"
+
+#include <chrono>
+#include <random>
+#include <stdexcept>
+
+#include "sidestep/estimation/ekf.hpp"
+#include "sidestep/model/discrete_model.hpp"
+#include "sidestep/sim/controller_factory.hpp"
+#include "sidestep/sim/gnss_sensor.hpp"
+#include "sidestep/sim/truth.hpp"
+
+namespace sidestep {
+namespace {
+
+// Each random source gets its own stream, so adding a sensor does not change the others.
+enum class RandomSource : std::uint64_t { ProcessNoise = 1, EstimatorInit = 2, Gnss = 3 };
+
+std::uint64_t derive_seed(std::uint64_t seed, RandomSource source) {
+  std::seed_seq sequence{static_cast<std::uint32_t>(seed), static_cast<std::uint32_t>(seed >> 32),
+                         static_cast<std::uint32_t>(source)};
+  std::uint32_t words[2];
+  sequence.generate(words, words + 2);
+  return (static_cast<std::uint64_t>(words[0]) << 32) | words[1];
+}
+
+template <class Model>
+typename Model::State initial_state(const Scenario& s) {
+  typename Model::State x = Model::State::Zero();
+  x.template head<3>() = s.start_position;
+  x.template segment<3>(3) = s.start_velocity;
+  if constexpr (Model::kNx == 8) x.template tail<2>() = s.start_attitude;
+  return x;
+}
+
+template <class Model>
+Model make_model() {
+  return Model{};
+}
+
+template <class Model>
+RunResult run_closed_loop(const Scenario& s) {
+  using State = typename Model::State;
+  const Model model = make_model<Model>();
+  const DiscreteModel<Model> controller_model(model, s.controller.integrator, s.dt);
+  std::unique_ptr<Controller<Model>> controller = make_controller<Model>(s);
+
+  const int steps = s.steps();
+  const int n_obstacles = static_cast<int>(s.obstacles.size());
+  RunResult result;
+  RunLog& log = result.log;
+  log.steps.resize(static_cast<std::size_t>(steps));
+  log.obstacle_centers.setZero(steps, 3 * n_obstacles);
+
+  State x = initial_state<Model>(s);
+
+  std::mt19937_64 process_rng(derive_seed(s.simulation.seed, RandomSource::ProcessNoise));
+  std::normal_distribution<double> standard_normal(0.0, 1.0);
+
+  const bool use_ekf = s.estimator.type == EstimatorKind::Ekf;
+  std::optional<GnssSensor> gnss;
+  std::optional<Ekf<Model>> ekf;
+  if (use_ekf) {
+    gnss.emplace(s.estimator.gnss, derive_seed(s.simulation.seed, RandomSource::Gnss));
+    EkfParams params;
+    params.process_noise = s.estimator.process_noise;
+    params.initial_std_position = s.estimator.initial_std_position;
+    params.initial_std_velocity = s.estimator.initial_std_velocity;
+    params.initial_std_attitude = s.estimator.initial_std_attitude;
+    ekf.emplace(controller_model, params);
+    // The filter starts from the true state perturbed by its own initial uncertainty, so that
+    // its first covariance is honest.
+    std::mt19937_64 init_rng(derive_seed(s.simulation.seed, RandomSource::EstimatorInit));
+    State x0 = x;
+    for (int i = 0; i < Model::kNx; ++i) {
+      const double std = i < 3   ? params.initial_std_position
+                         : i < 6 ? params.initial_std_velocity
+                                 : params.initial_std_attitude;
+      x0(i) += std * standard_normal(init_rng);
+    }
+    ekf->reset(x0);
+  }
+
+  for (int k = 0; k < steps; ++k) {
+    const double t = k * s.dt;
+    StepRecord& row = log.steps[static_cast<std::size_t>(k)];
+    row.t = t;
+    row.position = x.template head<3>();
+    row.velocity = x.template segment<3>(3);
+    if constexpr (Model::kNx == 8) row.attitude = x.template tail<2>();
+    for (int j = 0; j < n_obstacles; ++j) {
+      log.obstacle_centers.row(k).segment<3>(3 * j) =
+          s.obstacles[static_cast<std::size_t>(j)].center_at(t).transpose();
+    }
+
+    State x_for_controller = x;
+    if (use_ekf) {
+      if (const std::optional<GnssFix> fix = gnss->poll(t, x.template head<3>())) {
+        row.has_gnss = true;
+        row.gnss = fix->position;
+        ekf->update_position(*fix);
+      }
+      x_for_controller = ekf->state();
+      row.has_estimate = true;
+      row.est_position = x_for_controller.template head<3>();
+      row.est_velocity = x_for_controller.template segment<3>(3);
+      row.est_position_std = ekf->position_std();
+      row.nees = ekf->nees(x);
+    }
+
+    const auto started = std::chrono::steady_clock::now();
+    const ControlCommand command = controller->step(x_for_controller, t, s.target_position,
+                                                    std::span<const Sphere>(s.obstacles));
+    const auto finished = std::chrono::steady_clock::now();
+    row.solve_ms = std::chrono::duration<double, std::milli>(finished - started).count();
+    row.u = command.u;
+    row.status = command.status;
+    row.iterations = command.iterations;
+    row.constraint_violation = command.constraint_violation;
+    if (k == 0) {
+      log.prediction_length = static_cast<int>(command.predicted_positions.size());
+      log.predictions.reserve(static_cast<std::size_t>(steps * log.prediction_length));
+    }
+    if (static_cast<int>(command.predicted_positions.size()) == log.prediction_length) {
+      log.predictions.insert(log.predictions.end(), command.predicted_positions.begin(),
+                             command.predicted_positions.end());
+    } else {
+      log.predictions.insert(log.predictions.end(), static_cast<std::size_t>(log.prediction_length),
+                             row.position);
+    }
+
+    // Truth: the unknown part of the acceleration is wind plus white noise held over dt.
+    Eigen::Vector3d disturbance = s.disturbance.wind;
+    if (s.disturbance.process_noise > 0.0) {
+      for (int i = 0; i < 3; ++i) {
+        disturbance(i) += s.disturbance.process_noise * standard_normal(process_rng);
+      }
+    }
+    x = integrate_truth(model, x, typename Model::Input(command.u), disturbance, s.dt,
+                        s.simulation.substeps);
+    if (use_ekf) ekf->predict(typename Model::Input(command.u));
+  }
+
+  result.summary = summarize(s, log);
+  return result;
+}
+
+}  // namespace
+
+RunResult simulate(const Scenario& scenario) {
+  switch (scenario.model) {
+    case ModelKind::DoubleIntegrator: return run_closed_loop<DoubleIntegrator>(scenario);
+    case ModelKind::ThrustAttitude: return run_closed_loop<ThrustAttitude>(scenario);
+  }
+  throw std::invalid_argument("unknown model");
+}
+
+}  // namespace sidestep

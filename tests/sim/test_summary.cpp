@@ -1,0 +1,124 @@
+// summarize(): the SPEC 5 figures, checked on hand-made logs whose answers are known.
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "sidestep/sim/closed_loop.hpp"
+
+namespace sidestep {
+namespace {
+
+Scenario straight_line_scenario() {
+  Scenario s;
+  s.name = "hand";
+  s.model = ModelKind::DoubleIntegrator;
+  s.dt = 1.0;
+  s.duration = 5.0;
+  s.start_position = Eigen::Vector3d(0, 0, 0);
+  s.target_position = Eigen::Vector3d(4, 0, 0);
+  s.target_tolerance = 0.5;
+  s.controller.input_min = Eigen::Vector3d::Constant(-1.0);
+  s.controller.input_max = Eigen::Vector3d::Constant(1.0);
+  return s;
+}
+
+// Five steps along x at 0, 1, 2, 3.6, 3.9: the target ball (radius 0.5 around x = 4) is first
+// entered at step 3 (t = 3).
+RunLog straight_line_log() {
+  RunLog log;
+  const double xs[5] = {0.0, 1.0, 2.0, 3.6, 3.9};
+  for (int k = 0; k < 5; ++k) {
+    StepRecord row;
+    row.t = k;
+    row.position = Eigen::Vector3d(xs[k], 0, 0);
+    row.solve_ms = 1.0 + k;  // 1..5 ms
+    log.steps.push_back(row);
+  }
+  log.obstacle_centers.setZero(5, 0);
+  return log;
+}
+
+TEST(Summary, TimeToTargetPathLengthAndFinalErrorFollowSpecDefinitions) {
+  const RunSummary s = summarize(straight_line_scenario(), straight_line_log());
+  EXPECT_EQ(s.steps, 5);
+  ASSERT_TRUE(s.time_to_target.has_value());
+  EXPECT_DOUBLE_EQ(*s.time_to_target, 3.0);
+  EXPECT_TRUE(s.reached);
+  EXPECT_NEAR(s.final_position_error, 0.1, 1e-12);
+  EXPECT_NEAR(s.path_length, 3.6, 1e-12);  // up to time_to_target only
+  EXPECT_DOUBLE_EQ(s.straight_line_distance, 4.0);
+  EXPECT_FALSE(s.min_clearance.has_value());
+  EXPECT_FALSE(s.collision);
+  EXPECT_FALSE(s.estimation.has_value());
+}
+
+TEST(Summary, NotReachedWhenTheDroneLeavesTheTargetBallAgain) {
+  RunLog log = straight_line_log();
+  log.steps.back().position = Eigen::Vector3d(3.0, 0, 0);  // final error 1.0 > 0.5
+  const RunSummary s = summarize(straight_line_scenario(), log);
+  ASSERT_TRUE(s.time_to_target.has_value());
+  EXPECT_FALSE(s.reached);
+}
+
+TEST(Summary, NeverReachedGivesNullTimeAndPathToTheEnd) {
+  Scenario scenario = straight_line_scenario();
+  scenario.target_position = Eigen::Vector3d(10, 0, 0);
+  const RunSummary s = summarize(scenario, straight_line_log());
+  EXPECT_FALSE(s.time_to_target.has_value());
+  EXPECT_FALSE(s.reached);
+  EXPECT_NEAR(s.path_length, 3.9, 1e-12);
+}
+
+TEST(Summary, ClearanceUsesTrueCentresPerStepAndFlagsCollision) {
+  Scenario scenario = straight_line_scenario();
+  scenario.obstacles.push_back(Sphere{Eigen::Vector3d(2, 1.5, 0), Eigen::Vector3d::Zero(), 1.0});
+  RunLog log = straight_line_log();
+  log.obstacle_centers.setZero(5, 3);
+  for (int k = 0; k < 5; ++k) log.obstacle_centers.row(k) << 2, 1.5, 0;
+  RunSummary s = summarize(scenario, log);
+  ASSERT_TRUE(s.min_clearance.has_value());
+  EXPECT_NEAR(*s.min_clearance, 0.5, 1e-12);  // at x = 2: distance 1.5 - radius 1
+  EXPECT_FALSE(s.collision);
+  log.obstacle_centers.row(2) << 2, 0.5, 0;  // the sphere swallows the drone at step 2
+  s = summarize(scenario, log);
+  EXPECT_NEAR(*s.min_clearance, -0.5, 1e-12);
+  EXPECT_TRUE(s.collision);
+}
+
+TEST(Summary, SolveTimesDeadlinesAndBoundViolationsAreCounted) {
+  Scenario scenario = straight_line_scenario();
+  scenario.dt = 0.003;  // 3 ms deadline: steps taking 4 and 5 ms miss it
+  RunLog log = straight_line_log();
+  log.steps[1].u = Eigen::Vector3d(0, 1.5, 0);
+  log.steps[2].u = Eigen::Vector3d(-1.0, 1.0, 0);  // on the bound is not a violation
+  log.steps[3].status = SolverStatus::MaxIterations;
+  const RunSummary s = summarize(scenario, log);
+  EXPECT_DOUBLE_EQ(s.solve_time_ms.median, 3.0);
+  EXPECT_DOUBLE_EQ(s.solve_time_ms.p99, 5.0);
+  EXPECT_DOUBLE_EQ(s.solve_time_ms.max, 5.0);
+  EXPECT_EQ(s.deadline_misses, 2);
+  EXPECT_EQ(s.input_bound_violations, 1);
+  EXPECT_EQ(s.steps_not_converged, 1);
+}
+
+TEST(Summary, EstimationRmseComparesEstimateAndFixesWithTruth) {
+  RunLog log = straight_line_log();
+  for (StepRecord& row : log.steps) {
+    row.has_estimate = true;
+    row.est_position = row.position + Eigen::Vector3d(0.3, 0.4, 0);  // 0.5 m error each step
+    row.nees = 2.0;
+  }
+  log.steps[0].has_gnss = true;
+  log.steps[0].gnss = log.steps[0].position + Eigen::Vector3d(0, 0, 2.0);
+  log.steps[4].has_gnss = true;
+  log.steps[4].gnss = log.steps[4].position;
+  const RunSummary s = summarize(straight_line_scenario(), log);
+  ASSERT_TRUE(s.estimation.has_value());
+  EXPECT_NEAR(s.estimation->position_rmse, 0.5, 1e-12);
+  EXPECT_NEAR(s.estimation->gnss_rmse, std::sqrt(2.0), 1e-12);  // sqrt((4 + 0) / 2)
+  EXPECT_NEAR(s.estimation->nees_mean, 2.0, 1e-12);
+}
+
+}  // namespace
+}  // namespace sidestep
