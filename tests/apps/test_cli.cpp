@@ -1,0 +1,206 @@
+// The command line as a user meets it (SPEC 4): exit codes, messages, what is written.
+
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+namespace fs = std::filesystem;
+
+namespace {
+
+const std::string kBinary = std::string(SIDESTEP_BINARY_DIR) + "/sidestep";
+const std::string kScenarios = std::string(SIDESTEP_SOURCE_DIR) + "/scenarios";
+
+struct Outcome {
+  int exit_code;
+  std::string out;
+  std::string err;
+};
+
+std::string read_text(const fs::path& path) {
+  std::ifstream file(path, std::ios::binary);
+  std::stringstream buffer;
+  buffer << file.rdbuf();
+  return buffer.str();
+}
+
+class Cli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    std::random_device entropy;
+    dir_ = fs::temp_directory_path() / ("sidestep-cli-" + std::to_string(entropy()));
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  Outcome run(const std::string& args) {
+    const fs::path out = dir_ / "stdout.txt", err = dir_ / "stderr.txt";
+    const std::string command = kBinary + " " + args + " >" + out.string() + " 2>" + err.string();
+    const int status = std::system(command.c_str());
+    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, read_text(out), read_text(err)};
+  }
+
+  fs::path write(const std::string& name, const std::string& text) {
+    const fs::path path = dir_ / name;
+    std::ofstream(path) << text;
+    return path;
+  }
+
+  fs::path dir_;
+};
+
+std::vector<std::vector<std::string>> read_csv(const fs::path& path) {
+  std::vector<std::vector<std::string>> rows;
+  std::ifstream file(path);
+  std::string line;
+  while (std::getline(file, line)) {
+    std::vector<std::string> cells;
+    std::stringstream stream(line);
+    std::string cell;
+    while (std::getline(stream, cell, ',')) cells.push_back(cell);
+    if (!line.empty() && line.back() == ',') cells.emplace_back();
+    rows.push_back(cells);
+  }
+  return rows;
+}
+
+int column(const std::vector<std::string>& header, const std::string& name) {
+  for (std::size_t i = 0; i < header.size(); ++i) {
+    if (header[i] == name) return static_cast<int>(i);
+  }
+  ADD_FAILURE() << "no column " << name;
+  return 0;
+}
+
+const char* kLinearFreeShort = R"(
+name: linear-short
+model: double_integrator
+dt: 0.2
+duration: 2.0
+start: {position: [6, 3, 5]}
+target: {position: [0, 0, 0], tolerance: 0.05}
+controller:
+  type: linear_mpc
+  horizon: 8
+  input_bounds: {min: [-0.7, -0.7, -0.7], max: [0.7, 0.7, 0.7]}
+)";
+
+TEST_F(Cli, ValidateAcceptsTheFourSeedScenarios) {
+  const Outcome outcome = run("validate " + kScenarios + "/linear-free.yaml " + kScenarios +
+                              "/nonlinear-free.yaml " + kScenarios + "/static-obstacle.yaml " +
+                              kScenarios + "/dynamic-obstacle.yaml");
+  EXPECT_EQ(outcome.exit_code, 0) << outcome.err;
+  EXPECT_NE(outcome.out.find("static-obstacle"), std::string::npos);
+}
+
+TEST_F(Cli, BadFileExitsTwoNamingFileLineAndKeyPathAndWritesNothing) {
+  const fs::path good = write("good.yaml", kLinearFreeShort);
+  const fs::path bad = write("bad.yaml", std::string(kLinearFreeShort) + "safety_margin: -1\n");
+  const fs::path out = dir_ / "runs";
+  const Outcome outcome = run("run " + good.string() + " " + bad.string() + " --out " + out.string());
+  EXPECT_EQ(outcome.exit_code, 2);
+  EXPECT_NE(outcome.err.find(bad.string() + ":12:"), std::string::npos) << outcome.err;
+  EXPECT_NE(outcome.err.find("safety_margin"), std::string::npos) << outcome.err;
+  EXPECT_FALSE(fs::exists(out)) << "nothing may be written when any file is bad";
+}
+
+TEST_F(Cli, UnreadableFileAndUsageErrorsExitTwo) {
+  EXPECT_EQ(run("validate " + (dir_ / "missing.yaml").string()).exit_code, 2);
+  EXPECT_EQ(run("fly").exit_code, 2);
+  EXPECT_EQ(run("run --seed notanumber").exit_code, 2);
+  EXPECT_EQ(run("").exit_code, 2);
+}
+
+TEST_F(Cli, TwoScenariosWithOneNameAreRejected) {
+  const fs::path a = write("a.yaml", kLinearFreeShort);
+  const fs::path b = write("b.yaml", kLinearFreeShort);
+  const Outcome outcome = run("run " + a.string() + " " + b.string() + " --out " + (dir_ / "runs").string());
+  EXPECT_EQ(outcome.exit_code, 2);
+  EXPECT_NE(outcome.err.find("same folder"), std::string::npos) << outcome.err;
+}
+
+TEST_F(Cli, StrictExitsOneWhenTheTargetIsNotReached) {
+  const fs::path scenario = write("short.yaml", kLinearFreeShort);
+  const std::string out = (dir_ / "runs").string();
+  EXPECT_EQ(run("run " + scenario.string() + " --quiet --out " + out).exit_code, 0);
+  EXPECT_EQ(run("run " + scenario.string() + " --quiet --strict --out " + out).exit_code, 1);
+}
+
+TEST_F(Cli, LinearFreeReachesOriginWithinBoundsAndSummaryAgreesWithTrajectory) {
+  const fs::path out = dir_ / "runs";
+  const Outcome outcome = run("run " + kScenarios + "/linear-free.yaml --strict --out " + out.string());
+  ASSERT_EQ(outcome.exit_code, 0) << outcome.err << outcome.out;
+  EXPECT_NE(outcome.out.find("linear-free"), std::string::npos);
+
+  const nlohmann::json summary = nlohmann::json::parse(read_text(out / "linear-free" / "summary.json"));
+  const auto rows = read_csv(out / "linear-free" / "trajectory.csv");
+  ASSERT_GT(rows.size(), 1u);
+  const auto& header = rows.front();
+  EXPECT_EQ(header.front(), "t");
+  EXPECT_EQ(std::find(header.begin(), header.end(), "roll"), header.end()) << "no attitude for the double integrator";
+  const std::size_t steps = rows.size() - 1;
+  EXPECT_EQ(steps, 300u);  // 60 s / 0.2 s
+  EXPECT_EQ(summary["steps"].get<std::size_t>(), steps);
+  EXPECT_TRUE(summary["reached"].get<bool>());
+  EXPECT_EQ(summary["input_bound_violations"].get<int>(), 0);
+  EXPECT_TRUE(summary["estimation"].is_null());
+  EXPECT_TRUE(summary["min_clearance"].is_null());
+
+  const int px = column(header, "px"), u1 = column(header, "u1"), t = column(header, "t");
+  const double bounds[3] = {0.7349, 1.9760, 0.0755};
+  double first_reach = -1.0, path = 0.0;
+  bool reached = false;
+  for (std::size_t k = 1; k <= steps; ++k) {
+    const auto& r = rows[k];
+    EXPECT_TRUE(r[static_cast<std::size_t>(column(header, "est_px"))].empty());
+    double err2 = 0.0;
+    for (int i = 0; i < 3; ++i) {
+      err2 += std::pow(std::stod(r[static_cast<std::size_t>(px + i)]), 2);
+      EXPECT_LE(std::abs(std::stod(r[static_cast<std::size_t>(u1 + i)])), bounds[i]);
+    }
+    if (!reached && k > 1) {
+      double step2 = 0.0;
+      for (int i = 0; i < 3; ++i) {
+        step2 += std::pow(std::stod(r[static_cast<std::size_t>(px + i)]) -
+                              std::stod(rows[k - 1][static_cast<std::size_t>(px + i)]), 2);
+      }
+      path += std::sqrt(step2);
+    }
+    if (!reached && std::sqrt(err2) <= 0.05) {
+      reached = true;
+      first_reach = std::stod(r[static_cast<std::size_t>(t)]);
+    }
+    if (k == steps) {
+      EXPECT_NEAR(summary["final_position_error"].get<double>(), std::sqrt(err2), 1e-12);
+      EXPECT_LE(std::sqrt(err2), 0.05);
+    }
+  }
+  ASSERT_TRUE(reached);
+  EXPECT_NEAR(summary["time_to_target"].get<double>(), first_reach, 1e-12);
+  EXPECT_NEAR(summary["path_length"].get<double>(), path, 1e-9);
+  EXPECT_NEAR(summary["straight_line_distance"].get<double>(), std::sqrt(36.0 + 9.0 + 25.0), 1e-12);
+}
+
+TEST_F(Cli, OneSeedGivesTheSameTrajectoryApartFromSolveTime) {
+  const std::string file = kScenarios + "/linear-free.yaml";
+  ASSERT_EQ(run("run " + file + " --quiet --seed 5 --out " + (dir_ / "a").string()).exit_code, 0);
+  ASSERT_EQ(run("run " + file + " --quiet --seed 5 --out " + (dir_ / "b").string()).exit_code, 0);
+  auto a = read_csv(dir_ / "a" / "linear-free" / "trajectory.csv");
+  auto b = read_csv(dir_ / "b" / "linear-free" / "trajectory.csv");
+  ASSERT_EQ(a.size(), b.size());
+  const int solve = column(a.front(), "solve_ms");
+  for (std::size_t k = 0; k < a.size(); ++k) {
+    if (k > 0) a[k][static_cast<std::size_t>(solve)] = b[k][static_cast<std::size_t>(solve)] = "";
+    EXPECT_EQ(a[k], b[k]) << "row " << k;
+  }
+}
+
+}  // namespace
