@@ -18,3 +18,14 @@ add_test(NAME Install.ConsumerFindsPackageAndFliesLinearCase
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install_consumer.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(Install.ConsumerFindsPackageAndFliesLinearCase PROPERTIES
   TIMEOUT 600 PASS_REGULAR_EXPRESSION "reached=1")
+
+# Allocation tests: each tests/alloc/*.cpp is its own binary, because it replaces the global
+# operator new/delete with counting versions (tests/alloc/counting_allocator.hpp).
+file(GLOB SIDESTEP_ALLOC_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/alloc/*.cpp)
+foreach(source ${SIDESTEP_ALLOC_TESTS})
+  get_filename_component(name ${source} NAME_WE)
+  add_executable(${name} ${source})
+  target_link_libraries(${name} PRIVATE sidestep GTest::gtest GTest::gtest_main sidestep_warnings)
+  target_compile_definitions(${name} PRIVATE SIDESTEP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+endforeach()
