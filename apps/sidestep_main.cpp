@@ -3,6 +3,7 @@
 // 3 could not write the output).
 
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -84,18 +85,18 @@ std::string format_optional(const std::optional<double>& value, const char* form
   return buffer;
 }
 
-void print_header() {
-  std::printf("%-20s %-7s %9s %9s %9s %-9s %8s %8s %14s %6s %9s\n", "scenario", "reached",
-              "t_target", "final_err", "clearance", "collision", "path", "shortest",
+void print_header(int width) {
+  std::printf("%-*s %-7s %9s %9s %9s %-9s %8s %8s %14s %6s %9s\n", width, "scenario", "reached",
+              "t_target", "final_err", "clearance", "collision", "path", "straight",
               "solve med/p99", "misses", "est_rmse");
   std::printf("%-20s %-7s %9s %9s %9s %-9s %8s %8s %14s %6s %9s\n", "", "", "[s]", "[m]", "[m]",
               "", "[m]", "line [m]", "[ms]", "", "[m]");
 }
 
-void print_row(const sidestep::RunSummary& s) {
+void print_row(const sidestep::RunSummary& s, int width) {
   char solve[32];
   std::snprintf(solve, sizeof(solve), "%.3f/%.3f", s.solve_time_ms.median, s.solve_time_ms.p99);
-  std::printf("%-20s %-7s %9s %9.3f %9s %-9s %8.2f %8.2f %14s %6d %9s\n", s.scenario.c_str(),
+  std::printf("%-*s %-7s %9s %9.3f %9s %-9s %8.2f %8.2f %14s %6d %9s\n", width, s.scenario.c_str(),
               s.reached ? "yes" : "NO", format_optional(s.time_to_target, "%.2f").c_str(),
               s.final_position_error, format_optional(s.min_clearance, "%.3f").c_str(),
               s.collision ? "YES" : "no", s.path_length, s.straight_line_distance, solve,
@@ -118,7 +119,11 @@ int command_run(std::vector<std::string> files, const std::string& out_dir,
   std::optional<std::vector<sidestep::Scenario>> scenarios = load_all(files);
   if (!scenarios) return kExitBadInput;
 
-  if (!quiet) print_header();
+  int width = 20;  // the name column fits the longest name
+  for (const sidestep::Scenario& scenario : *scenarios) {
+    width = std::max(width, static_cast<int>(scenario.name.size()));
+  }
+  if (!quiet) print_header(width);
   bool all_good = true;
   for (sidestep::Scenario& scenario : *scenarios) {
     if (seed) scenario.simulation.seed = *seed;
@@ -129,7 +134,7 @@ int command_run(std::vector<std::string> files, const std::string& out_dir,
       std::cerr << "error: " << error.what() << '\n';
       return kExitOutputError;
     }
-    if (!quiet) print_row(result.summary);
+    if (!quiet) print_row(result.summary, width);
     all_good = all_good && result.summary.reached && !result.summary.collision;
   }
   if (!quiet) std::printf("wrote %zu run(s) to %s/\n", scenarios->size(), out_dir.c_str());

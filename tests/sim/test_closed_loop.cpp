@@ -1,0 +1,127 @@
+// Closed-loop outcomes of the shipped scenarios: each one is flown by sidestep::simulate as
+// `sidestep run` flies it, and the test asserts what the flight must achieve — reached, no
+// collision, clearance, input bounds, deadlines, the filter doing better than raw GNSS.
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "sidestep/io/scenario_loader.hpp"
+#include "sidestep/sim/closed_loop.hpp"
+
+namespace sidestep {
+namespace {
+
+Scenario load(const std::string& name) {
+  return load_scenario(std::string(SIDESTEP_SOURCE_DIR) + "/scenarios/" + name + ".yaml");
+}
+
+/// Smallest true clearance ||p - c_j(t)|| - r_j over the run, and the largest distance
+/// between the estimate and the truth (0 without an estimator).
+struct Margins {
+  double min_clearance = INFINITY;
+  double max_estimation_error = 0.0;
+};
+
+Margins margins(const Scenario& s, const RunLog& log) {
+  Margins m;
+  for (std::size_t k = 0; k < log.steps.size(); ++k) {
+    const StepRecord& row = log.steps[k];
+    for (const Sphere& sphere : s.obstacles) {
+      m.min_clearance = std::min(m.min_clearance, sphere.clearance(row.position, row.t));
+    }
+    if (row.has_estimate) {
+      m.max_estimation_error =
+          std::max(m.max_estimation_error, (row.est_position - row.position).norm());
+    }
+  }
+  return m;
+}
+
+/// Every plan the solver called converged keeps its predicted stages out of the inflated
+/// spheres to the constraint tolerance (NmpcParams::constraint_tolerance, m^2).
+void expect_converged_plans_feasible(const RunLog& log) {
+  for (const StepRecord& row : log.steps) {
+    if (row.status == SolverStatus::Converged) {
+      ASSERT_LE(row.constraint_violation, 1e-3) << "t = " << row.t;
+    }
+  }
+}
+
+class ObstacleFlight : public ::testing::TestWithParam<const char*> {};
+
+// The seed's two obstacle cases and the harder ones written for sidestep: each reaches its
+// target without collision; the true clearance falls below the safety radius by no more
+// than the worst estimation error of the run (the controller only knows the estimate).
+TEST_P(ObstacleFlight, ReachesTargetKeepingTheSafetyRadiusUpToTheEstimationError) {
+  const Scenario s = load(GetParam());
+  ASSERT_FALSE(s.obstacles.empty());
+  const RunResult run = simulate(s);
+  const RunSummary& summary = run.summary;
+  const Margins m = margins(s, run.log);
+
+  EXPECT_TRUE(summary.reached) << "final error " << summary.final_position_error;
+  EXPECT_FALSE(summary.collision);
+  EXPECT_GT(m.min_clearance, 0.0);
+  EXPECT_GE(m.min_clearance, s.safety_margin - m.max_estimation_error)
+      << "estimation error up to " << m.max_estimation_error;
+  EXPECT_EQ(summary.input_bound_violations, 0);
+  EXPECT_EQ(summary.deadline_misses, 0);
+  ASSERT_TRUE(summary.min_clearance.has_value());
+  EXPECT_NEAR(*summary.min_clearance, m.min_clearance, 1e-12);
+  expect_converged_plans_feasible(run.log);
+  ASSERT_TRUE(summary.estimation.has_value());
+  EXPECT_LT(summary.estimation->position_rmse, summary.estimation->gnss_rmse);
+}
+
+INSTANTIATE_TEST_SUITE_P(Scenarios, ObstacleFlight,
+                         ::testing::Values("static-obstacle", "dynamic-obstacle",
+                                           "sphere-across-path", "sphere-crossing-target",
+                                           "head-on", "sphere-field", "moving-spheres",
+                                           "fast-start"),
+                         [](const auto& info) {
+                           std::string name = info.param;
+                           std::replace(name.begin(), name.end(), '-', '_');
+                           return name;
+                         });
+
+TEST(ClosedLoop, NonlinearFreeReachesItsTargetAndStaysThere) {
+  const Scenario s = load("nonlinear-free");
+  const RunResult run = simulate(s);
+  EXPECT_TRUE(run.summary.reached);
+  EXPECT_LE(run.summary.final_position_error, s.target_tolerance);
+  EXPECT_EQ(run.summary.input_bound_violations, 0);
+  EXPECT_EQ(run.summary.deadline_misses, 0);
+  // Once there, it hovers within the tolerance for the last 5 s.
+  const int last = static_cast<int>(run.log.steps.size());
+  for (int k = last - static_cast<int>(5.0 / s.dt); k < last; ++k) {
+    EXPECT_LE((run.log.steps[k].position - s.target_position).norm(), 2.0 * s.target_tolerance)
+        << "t = " << run.log.steps[k].t;
+  }
+}
+
+TEST(ClosedLoop, TheSameSeedFliesTheSameNonlinearTrajectory) {
+  const Scenario s = load("dynamic-obstacle");
+  const RunResult a = simulate(s);
+  const RunResult b = simulate(s);
+  ASSERT_EQ(a.log.steps.size(), b.log.steps.size());
+  for (std::size_t k = 0; k < a.log.steps.size(); ++k) {
+    ASSERT_EQ(a.log.steps[k].position, b.log.steps[k].position) << "step " << k;
+    ASSERT_EQ(a.log.steps[k].u, b.log.steps[k].u) << "step " << k;
+  }
+}
+
+TEST(ClosedLoop, ADifferentSeedGivesADifferentNoisyFlight) {
+  Scenario s = load("static-obstacle");
+  const RunResult a = simulate(s);
+  s.simulation.seed += 1;
+  const RunResult b = simulate(s);
+  EXPECT_NE(a.log.steps.back().position, b.log.steps.back().position);
+  EXPECT_TRUE(b.summary.reached);
+  EXPECT_FALSE(b.summary.collision);
+}
+
+}  // namespace
+}  // namespace sidestep
