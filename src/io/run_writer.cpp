@@ -1,6 +1,7 @@
 #include "sidestep/io/run_writer.hpp"
 
 #include <charconv>
+#include <cmath>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <random>
@@ -53,7 +54,9 @@ std::string trajectory_csv(const Scenario& s, const RunLog& log) {
     const std::string prefix = ",obs" + std::to_string(j) + "_";
     out += prefix + "x" + prefix + "y" + prefix + "z";
   }
-  out += '\n';
+  // Beyond SPEC 5's columns: the filter's consistency figures (empty without a filter; nis
+  // empty in steps without a fix) and whether the fix was used.
+  out += ",nees,nis,gnss_accepted\n";
   out.reserve(out.size() + log.steps.size() * (260 + 60 * static_cast<std::size_t>(n_obstacles)));
 
   for (std::size_t k = 0; k < log.steps.size(); ++k) {
@@ -84,6 +87,12 @@ std::string trajectory_csv(const Scenario& s, const RunLog& log) {
     if (n_obstacles > 0) {
       append_numbers(out, log.obstacle_centers.row(static_cast<Eigen::Index>(k)).transpose());
     }
+    out.push_back(',');
+    if (row.has_estimate) append_number(out, row.nees);
+    out.push_back(',');
+    if (row.has_estimate && row.has_gnss && std::isfinite(row.nis)) append_number(out, row.nis);
+    out.push_back(',');
+    if (row.has_estimate && row.has_gnss) out.push_back(row.gnss_accepted ? '1' : '0');
     out.push_back('\n');
   }
   return out;
@@ -108,7 +117,10 @@ std::string summary_json(const RunSummary& summary) {
   if (summary.estimation) {
     j["estimation"] = {{"position_rmse", summary.estimation->position_rmse},
                        {"gnss_rmse", summary.estimation->gnss_rmse},
-                       {"nees_mean", summary.estimation->nees_mean}};
+                       {"nees_mean", summary.estimation->nees_mean},
+                       {"nis_mean", summary.estimation->nis_mean},
+                       {"gnss_fixes", summary.estimation->gnss_fixes},
+                       {"gnss_rejected", summary.estimation->gnss_rejected}};
   } else {
     j["estimation"] = nullptr;
   }

@@ -42,7 +42,13 @@ template <class Model>
 RunResult run_closed_loop(const Scenario& s) {
   using State = typename Model::State;
   const Model model = make_model<Model>();
-  const DiscreteModel<Model> controller_model(model, s.controller.integrator, s.dt);
+  // The filter predicts with the controller's model equations, but integrated accurately
+  // (RK4, or the exact ZOH where the model has one): at dt = 0.05 s an Euler step misses
+  // a ts^2 / 2 ~ 1 cm of position per step in a hard manoeuvre, a hundred times what the
+  // assumed process noise covers, and the filter would be overconfident (NEES >> nx).
+  constexpr Integrator kFilterIntegrator =
+      Model::kHasExactDiscretization ? Integrator::Exact : Integrator::Rk4;
+  const DiscreteModel<Model> filter_model(model, kFilterIntegrator, s.dt);
   std::unique_ptr<Controller<Model>> controller = make_controller<Model>(s);
 
   const int steps = s.steps();
@@ -67,7 +73,7 @@ RunResult run_closed_loop(const Scenario& s) {
     params.initial_std_position = s.estimator.initial_std_position;
     params.initial_std_velocity = s.estimator.initial_std_velocity;
     params.initial_std_attitude = s.estimator.initial_std_attitude;
-    ekf.emplace(controller_model, params);
+    ekf.emplace(filter_model, params);
     // The filter starts from the true state perturbed by its own initial uncertainty, so that
     // its first covariance is honest.
     std::mt19937_64 init_rng(derive_seed(s.simulation.seed, RandomSource::EstimatorInit));
@@ -98,7 +104,9 @@ RunResult run_closed_loop(const Scenario& s) {
       if (const std::optional<GnssFix> fix = gnss->poll(t, x.template head<3>())) {
         row.has_gnss = true;
         row.gnss = fix->position;
-        ekf->update_position(*fix);
+        const EkfUpdateResult update = ekf->update_position(*fix);
+        row.nis = update.nis;
+        row.gnss_accepted = update.accepted;
       }
       x_for_controller = ekf->state();
       row.has_estimate = true;

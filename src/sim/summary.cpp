@@ -85,20 +85,27 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
 
   if (log.steps.front().has_estimate) {
     EstimationSummary est;
-    double squared_error = 0.0, squared_gnss_error = 0.0, nees_sum = 0.0;
-    int fixes = 0;
+    double squared_error = 0.0, squared_gnss_error = 0.0, nees_sum = 0.0, nis_sum = 0.0;
+    int fixes = 0, nis_count = 0;
     for (const StepRecord& row : log.steps) {
       squared_error += (row.est_position - row.position).squaredNorm();
       nees_sum += row.nees;
       if (row.has_gnss) {
         squared_gnss_error += (row.gnss - row.position).squaredNorm();
         ++fixes;
+        if (!row.gnss_accepted) ++est.gnss_rejected;
+        if (std::isfinite(row.nis)) {
+          nis_sum += row.nis;
+          ++nis_count;
+        }
       }
     }
     const double n = static_cast<double>(log.steps.size());
     est.position_rmse = std::sqrt(squared_error / n);
     est.gnss_rmse = fixes > 0 ? std::sqrt(squared_gnss_error / fixes) : 0.0;
     est.nees_mean = nees_sum / n;
+    est.nis_mean = nis_count > 0 ? nis_sum / nis_count : 0.0;
+    est.gnss_fixes = fixes;
     out.estimation = est;
   }
   return out;

@@ -94,6 +94,15 @@ TEST(ClosedLoop, NonlinearFreeReachesItsTargetAndStaysThere) {
   EXPECT_LE(run.summary.final_position_error, s.target_tolerance);
   EXPECT_EQ(run.summary.input_bound_violations, 0);
   EXPECT_EQ(run.summary.deadline_misses, 0);
+  // The filter in the loop is consistent: the mean NIS of 500 fixes of a 3-dof chi-square
+  // lies in [2.6, 3.4] (its std is sqrt(6/500) = 0.11), and the mean NEES over the 8 states
+  // does not exceed 8 by more than its spread (a filter may be conservative, not
+  // overconfident).
+  ASSERT_TRUE(run.summary.estimation.has_value());
+  EXPECT_EQ(run.summary.estimation->gnss_fixes, s.steps());
+  EXPECT_NEAR(run.summary.estimation->nis_mean, 3.0, 0.4);
+  EXPECT_LT(run.summary.estimation->nees_mean, 8.0 * 1.3);
+  EXPECT_LT(run.summary.estimation->position_rmse, 0.6 * run.summary.estimation->gnss_rmse);
   // Once there, it hovers within the tolerance for the last 5 s.
   const int last = static_cast<int>(run.log.steps.size());
   for (int k = last - static_cast<int>(5.0 / s.dt); k < last; ++k) {

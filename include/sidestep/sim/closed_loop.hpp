@@ -23,6 +23,10 @@ struct StepRecord {
   Eigen::Vector3d est_velocity{Eigen::Vector3d::Zero()};      ///< m/s
   Eigen::Vector3d est_position_std{Eigen::Vector3d::Zero()};  ///< 1-sigma (m)
   double nees = 0.0;  ///< filter NEES over its full state at this step
+  /// NIS of this step's GNSS update, chi-square with 3 dof for a consistent filter; only
+  /// meaningful when has_gnss.
+  double nis = 0.0;
+  bool gnss_accepted = false;  ///< the filter used this step's fix (has_gnss only)
   Eigen::Vector3d u{Eigen::Vector3d::Zero()};  ///< applied from t to t + dt
   double solve_ms = 0.0;                       ///< wall time of the controller call (ms)
   SolverStatus status = SolverStatus::Converged;
@@ -49,6 +53,9 @@ struct EstimationSummary {
   double position_rmse = 0.0;  ///< m, estimate vs truth over all steps
   double gnss_rmse = 0.0;      ///< m, fixes vs truth (3D error per fix)
   double nees_mean = 0.0;      ///< over all steps
+  double nis_mean = 0.0;       ///< over the steps with a fix (3 for a consistent filter)
+  int gnss_fixes = 0;          ///< fixes that arrived
+  int gnss_rejected = 0;       ///< fixes the filter's innovation gate rejected
 };
 
 /// The figures of SPEC 5 summary.json.
