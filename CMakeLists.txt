@@ -23,10 +23,9 @@ find_package(nlohmann_json 3.10 REQUIRED)
 
 add_library(sidestep_warnings INTERFACE)
 target_compile_options(sidestep_warnings INTERFACE -Wall -Wextra -Wpedantic $<$<BOOL:${SIDESTEP_WERROR}>:-Werror>)
-# GCC 12 reports -Warray-bounds false positives inside Eigen's SSE loads of fixed-size
+# GCC >= 12 reports -Warray-bounds false positives inside Eigen's SSE loads of fixed-size
 # 3-vectors (Eigen issue 2506, GCC PR 106247); the warning stays on for other compilers.
-if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_GREATER_EQUAL 12
-   AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 14)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_GREATER_EQUAL 12)
   target_compile_options(sidestep_warnings INTERFACE -Wno-array-bounds)
 endif()
 
