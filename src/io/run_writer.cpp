@@ -56,7 +56,7 @@ std::string trajectory_csv(const Scenario& s, const RunLog& log) {
   }
   // Beyond SPEC 5's columns: the filter's consistency figures (empty without a filter; nis
   // empty in steps without a fix) and whether the fix was used.
-  out += ",nees,nis,gnss_accepted\n";
+  out += ",nees,nis,gnss_accepted,known_obstacles,uncertainty_margin\n";
   out.reserve(out.size() + log.steps.size() * (260 + 60 * static_cast<std::size_t>(n_obstacles)));
 
   for (std::size_t k = 0; k < log.steps.size(); ++k) {
@@ -93,6 +93,10 @@ std::string trajectory_csv(const Scenario& s, const RunLog& log) {
     if (row.has_estimate && row.has_gnss && std::isfinite(row.nis)) append_number(out, row.nis);
     out.push_back(',');
     if (row.has_estimate && row.has_gnss) out.push_back(row.gnss_accepted ? '1' : '0');
+    out.push_back(',');
+    out += std::to_string(row.known_obstacles);
+    out.push_back(',');
+    append_number(out, row.uncertainty_margin);
     out.push_back('\n');
   }
   return out;

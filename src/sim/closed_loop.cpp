@@ -1,20 +1,30 @@
 #include "sidestep/sim/closed_loop.hpp"
 
+#include <algorithm>
 #include <chrono>
+#include <vector>
 #include <random>
 #include <stdexcept>
 
 #include "sidestep/estimation/ekf.hpp"
+#include "sidestep/estimation/obstacle_tracker.hpp"
+#include "sidestep/guidance/obstacle_margins.hpp"
 #include "sidestep/model/discrete_model.hpp"
 #include "sidestep/sim/controller_factory.hpp"
 #include "sidestep/sim/gnss_sensor.hpp"
+#include "sidestep/sim/obstacle_sensor.hpp"
 #include "sidestep/sim/truth.hpp"
 
 namespace sidestep {
 namespace {
 
 // Each random source gets its own stream, so adding a sensor does not change the others.
-enum class RandomSource : std::uint64_t { ProcessNoise = 1, EstimatorInit = 2, Gnss = 3 };
+enum class RandomSource : std::uint64_t {
+  ProcessNoise = 1,
+  EstimatorInit = 2,
+  Gnss = 3,
+  ObstacleSensor = 4
+};
 
 std::uint64_t derive_seed(std::uint64_t seed, RandomSource source) {
   std::seed_seq sequence{static_cast<std::uint32_t>(seed), static_cast<std::uint32_t>(seed >> 32),
@@ -87,6 +97,27 @@ RunResult run_closed_loop(const Scenario& s) {
     ekf->reset(x0);
   }
 
+  // Perception: with `sensing`, the controller knows an obstacle only through its track;
+  // without, it knows every sphere exactly. Either way each sphere is then inflated by the
+  // uncertainty of the relative position (guidance/obstacle_margins.hpp).
+  std::optional<ObstacleSensor> obstacle_sensor;
+  std::optional<ObstacleTracker> tracker;
+  const int sphere_capacity = std::max(1, n_obstacles);
+  if (s.sensing) {
+    obstacle_sensor.emplace(*s.sensing, derive_seed(s.simulation.seed, RandomSource::ObstacleSensor),
+                            sphere_capacity);
+    TrackerParams tracker_params;
+    tracker_params.capacity = sphere_capacity;
+    tracker_params.max_detections = sphere_capacity;
+    tracker_params.measurement_sigma = std::max(s.sensing->sigma, 1e-3);
+    tracker.emplace(tracker_params);
+  }
+  std::vector<Sphere> known_spheres(static_cast<std::size_t>(sphere_capacity));
+  std::vector<Eigen::Matrix3d> known_covariances(static_cast<std::size_t>(sphere_capacity),
+                                                 Eigen::Matrix3d::Zero());
+  std::vector<Sphere> inflated(static_cast<std::size_t>(sphere_capacity));
+  const UncertaintyMargin margin{};
+
   for (int k = 0; k < steps; ++k) {
     const double t = k * s.dt;
     StepRecord& row = log.steps[static_cast<std::size_t>(k)];
@@ -116,9 +147,30 @@ RunResult run_closed_loop(const Scenario& s) {
       row.nees = ekf->nees(x);
     }
 
+    std::span<const Sphere> known(s.obstacles);
+    std::span<const Eigen::Matrix3d> known_cov{};
+    if (tracker) {
+      tracker->step(t, obstacle_sensor->detect(t, x.template head<3>(), s.obstacles));
+      const std::span<const ObstacleTrack> tracks = tracker->tracks();
+      const std::span<const Sphere> track_spheres = tracker->spheres();
+      for (std::size_t j = 0; j < tracks.size(); ++j) {
+        known_spheres[j] = track_spheres[j];
+        known_covariances[j] = tracks[j].position_covariance();
+      }
+      known = std::span<const Sphere>(known_spheres.data(), tracks.size());
+      known_cov = std::span<const Eigen::Matrix3d>(known_covariances.data(), tracks.size());
+    }
+    const Eigen::Matrix3d drone_covariance =
+        use_ekf ? Eigen::Matrix3d(ekf->covariance().template topLeftCorner<3, 3>())
+                : Eigen::Matrix3d::Zero();
+    const int n_known = inflate_for_uncertainty(known, known_cov, drone_covariance, margin, inflated);
+    row.known_obstacles = n_known;
+    row.uncertainty_margin = n_known > 0 ? inflated[0].radius - known[0].radius : 0.0;
+
     const auto started = std::chrono::steady_clock::now();
-    const ControlCommand command = controller->step(x_for_controller, t, s.target_position,
-                                                    std::span<const Sphere>(s.obstacles));
+    const ControlCommand command =
+        controller->step(x_for_controller, t, s.target_position,
+                         std::span<const Sphere>(inflated.data(), static_cast<std::size_t>(n_known)));
     const auto finished = std::chrono::steady_clock::now();
     row.solve_ms = std::chrono::duration<double, std::milli>(finished - started).count();
     row.u = command.u;

@@ -80,12 +80,48 @@ INSTANTIATE_TEST_SUITE_P(Scenarios, ObstacleFlight,
                          ::testing::Values("static-obstacle", "dynamic-obstacle",
                                            "sphere-across-path", "sphere-crossing-target",
                                            "head-on", "sphere-field", "moving-spheres",
-                                           "fast-start"),
+                                           "fast-start", "sensed-field", "sensed-moving"),
                          [](const auto& info) {
                            std::string name = info.param;
                            std::replace(name.begin(), name.end(), '-', '_');
                            return name;
                          });
+
+// With `sensing`, the controller is told only of the spheres it has tracks for: at the start
+// exactly those within range, later more as they come into range, and never all five at the
+// start of the field.
+TEST(ClosedLoop, WithSensingTheControllerKnowsOnlyTheSpheresItHasSeen) {
+  const Scenario s = load("sensed-field");
+  ASSERT_TRUE(s.sensing.has_value());
+  const RunResult run = simulate(s);
+  int in_range_at_start = 0;
+  for (const Sphere& sphere : s.obstacles) {
+    if (sphere.clearance(s.start_position, 0.0) <= s.sensing->range) ++in_range_at_start;
+  }
+  ASSERT_LT(in_range_at_start, static_cast<int>(s.obstacles.size()));
+  EXPECT_EQ(run.log.steps.front().known_obstacles, in_range_at_start);
+  int most = 0;
+  for (const StepRecord& row : run.log.steps) most = std::max(most, row.known_obstacles);
+  EXPECT_GT(most, in_range_at_start);
+  EXPECT_TRUE(run.summary.reached);
+  EXPECT_FALSE(run.summary.collision);
+}
+
+// The margin grows with the uncertainty: the same flight with GNSS ten times noisier keeps
+// out of the sphere by more, not less, and still does not collide.
+TEST(ClosedLoop, NoisierGnssGivesLargerMarginsAndStillNoCollision) {
+  Scenario s = load("sphere-across-path");
+  const RunResult nominal = simulate(s);
+  s.estimator.gnss.sigma *= 10.0;
+  const RunResult noisy = simulate(s);
+  double nominal_margin = 0.0, noisy_margin = 0.0;
+  for (const StepRecord& row : nominal.log.steps) nominal_margin += row.uncertainty_margin;
+  for (const StepRecord& row : noisy.log.steps) noisy_margin += row.uncertainty_margin;
+  EXPECT_GT(noisy_margin, 2.0 * nominal_margin);
+  EXPECT_FALSE(noisy.summary.collision);
+  ASSERT_TRUE(noisy.summary.min_clearance.has_value());
+  EXPECT_GT(*noisy.summary.min_clearance, 0.0);
+}
 
 TEST(ClosedLoop, NonlinearFreeReachesItsTargetAndStaysThere) {
   const Scenario s = load("nonlinear-free");

@@ -32,6 +32,9 @@ struct StepRecord {
   SolverStatus status = SolverStatus::Converged;
   int iterations = 0;
   double constraint_violation = 0.0;  ///< of the plan (m^2)
+  int known_obstacles = 0;  ///< spheres the controller was given (tracks, with sensing)
+  /// Radius added to the (first) known sphere for the uncertainty of the relative position (m).
+  double uncertainty_margin = 0.0;
   bool has_gnss = false;
   Eigen::Vector3d gnss{Eigen::Vector3d::Zero()};  ///< the fix that arrived in this step (m)
 };
