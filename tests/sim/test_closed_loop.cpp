@@ -80,7 +80,8 @@ INSTANTIATE_TEST_SUITE_P(Scenarios, ObstacleFlight,
                          ::testing::Values("static-obstacle", "dynamic-obstacle",
                                            "sphere-across-path", "sphere-crossing-target",
                                            "head-on", "sphere-field", "moving-spheres",
-                                           "fast-start", "sensed-field", "sensed-moving"),
+                                           "fast-start", "sensed-field", "sensed-moving",
+                                           "sensed-two-spheres", "noisy-gnss", "gnss-outage"),
                          [](const auto& info) {
                            std::string name = info.param;
                            std::replace(name.begin(), name.end(), '-', '_');
