@@ -124,6 +124,36 @@ TEST(ClosedLoop, NoisierGnssGivesLargerMarginsAndStillNoCollision) {
   EXPECT_GT(*noisy.summary.min_clearance, 0.0);
 }
 
+// GIVEN a 2 s GNSS outage as the drone goes round a sphere, WHEN no fix arrives, THEN the
+// filter's position std grows, the estimate stays inside its 3-sigma bound on every axis,
+// and the flight stays safe (ObstacleFlight holds it to the rest).
+TEST(ClosedLoop, DuringAGnssOutageTheEstimateStaysInsideItsThreeSigmaBound) {
+  const Scenario s = load("gnss-outage");
+  ASSERT_EQ(s.estimator.gnss.outages.size(), 1u);
+  const auto [start, end] = s.estimator.gnss.outages.front();
+  const RunResult run = simulate(s);
+  double std_before = 0.0, std_at_end = 0.0;
+  int outage_steps = 0;
+  for (const StepRecord& row : run.log.steps) {
+    const bool in_outage = row.t >= start && row.t < end;
+    if (in_outage) {
+      ++outage_steps;
+      EXPECT_FALSE(row.has_gnss) << "t = " << row.t;
+      std_at_end = row.est_position_std.maxCoeff();
+    } else if (row.t < start) {
+      std_before = row.est_position_std.maxCoeff();
+    }
+    for (int i = 0; in_outage && i < 3; ++i) {
+      EXPECT_LE(std::abs(row.est_position(i) - row.position(i)), 3.0 * row.est_position_std(i))
+          << "t = " << row.t << " axis " << i;
+    }
+  }
+  EXPECT_EQ(outage_steps, static_cast<int>(std::lround((end - start) / s.dt)));
+  EXPECT_GT(std_at_end, 2.0 * std_before);
+  EXPECT_TRUE(run.summary.reached);
+  EXPECT_FALSE(run.summary.collision);
+}
+
 TEST(ClosedLoop, NonlinearFreeReachesItsTargetAndStaysThere) {
   const Scenario s = load("nonlinear-free");
   const RunResult run = simulate(s);
