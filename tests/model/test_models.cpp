@@ -193,3 +193,28 @@ TEST(Sphere, CentreMovesAtConstantVelocityAndClearanceIsSignedDistance) {
 
 }  // namespace
 }  // namespace sidestep
+
+namespace sidestep {
+namespace {
+
+// With a known external acceleration (e.g. the wind estimate), hover_input() holds the model
+// still: at a level-velocity state with the attitude the input asks for, v' = 0 and the
+// attitude is at its equilibrium.
+TEST(ThrustAttitude, HoverInputCancelsAnExternalAcceleration) {
+  for (const Eigen::Vector3d& d : {Eigen::Vector3d(0.5, 0.0, 0.0), Eigen::Vector3d(-0.3, 0.8, 0.2),
+                                  Eigen::Vector3d(0.0, -1.0, -0.5)}) {
+    ThrustAttitude model;
+    model.params.external_acceleration = d;
+    const ThrustAttitude::Input u = model.hover_input();
+    ThrustAttitude::State x = ThrustAttitude::State::Zero();
+    x(6) = model.params.gain_roll * u(1);
+    x(7) = model.params.gain_pitch * u(2);
+    const ThrustAttitude::State dx = model.derivative(x, u);
+    EXPECT_LT(dx.norm(), 1e-12) << "d = " << d.transpose();
+  }
+  ThrustAttitude level;
+  EXPECT_EQ(level.hover_input(), ThrustAttitude::Input(kGravity, 0.0, 0.0));
+}
+
+}  // namespace
+}  // namespace sidestep

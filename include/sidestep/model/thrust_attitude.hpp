@@ -4,6 +4,7 @@
 // T mass-normalised thrust (m/s^2).
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <cmath>
 
 namespace sidestep {
@@ -19,6 +20,9 @@ struct ThrustAttitudeParams {
   double tau_roll = 0.5;    ///< tau_phi, attitude loop time constant (s)
   double tau_pitch = 0.5;   ///< tau_theta (s)
   double gravity = kGravity;  ///< g (m/s^2)
+  /// d, a known constant acceleration added to v' (m/s^2), e.g. the filter's wind estimate;
+  /// zero in SPEC 1's model. The truth's wind is not this: it is the simulator's.
+  Eigen::Vector3d external_acceleration{Eigen::Vector3d::Zero()};
 };
 
 struct ThrustAttitude {
@@ -39,9 +43,10 @@ struct ThrustAttitude {
     const double cth = std::cos(theta), sth = std::sin(theta);
     State dx;
     dx.head<3>() = x.segment<3>(3);
-    dx(3) = cphi * sth * thrust - params.drag_x * x(3);
-    dx(4) = -sphi * thrust - params.drag_y * x(4);
-    dx(5) = cphi * cth * thrust - params.drag_z * x(5) - params.gravity;
+    const Eigen::Vector3d& d = params.external_acceleration;
+    dx(3) = cphi * sth * thrust - params.drag_x * x(3) + d(0);
+    dx(4) = -sphi * thrust - params.drag_y * x(4) + d(1);
+    dx(5) = cphi * cth * thrust - params.drag_z * x(5) - params.gravity + d(2);
     dx(6) = (params.gain_roll * u(1) - phi) / params.tau_roll;
     dx(7) = (params.gain_pitch * u(2) - theta) / params.tau_pitch;
     return dx;
@@ -74,8 +79,19 @@ struct ThrustAttitude {
     dfdu(7, 2) = params.gain_pitch / params.tau_pitch;
   }
 
-  /// Hover: thrust g, level attitude.
-  Input hover_input() const { return Input(params.gravity, 0.0, 0.0); }
+  /// The input that holds the model still (SPEC 1's u_ref): thrust g and level attitude,
+  /// or, with an external acceleration d, the thrust vector T [c(phi) s(theta), -s(phi),
+  /// c(phi) c(theta)] = [-d_x, -d_y, g - d_z] that cancels it (divided by the attitude
+  /// loop gains, which the references pass through).
+  Input hover_input() const {
+    const Eigen::Vector3d& d = params.external_acceleration;
+    if (d.isZero(0.0)) return Input(params.gravity, 0.0, 0.0);
+    const Eigen::Vector3d thrust_vector(-d(0), -d(1), params.gravity - d(2));
+    const double thrust = thrust_vector.norm();
+    const double roll = std::asin(std::clamp(d(1) / thrust, -1.0, 1.0));
+    const double pitch = std::atan2(thrust_vector(0), thrust_vector(2));
+    return Input(thrust, roll / params.gain_roll, pitch / params.gain_pitch);
+  }
 };
 
 }  // namespace sidestep
