@@ -1,7 +1,8 @@
 // The extended Kalman filter: one step against hand-computed numbers, the Joseph form
-// against the standard form, the predict's Jacobian against finite differences, statistical
-// consistency (NEES, NIS) on the system the filter assumes, and GIVEN/WHEN/THEN behaviour
-// with the simulated GNSS receiver (outage, glitch).
+// against the standard form, the predict's Jacobian against finite differences (with and
+// without the wind states), statistical consistency (NEES, NIS) on the system the filter
+// assumes, and GIVEN/WHEN/THEN behaviour with the simulated GNSS receiver (outage, glitch).
+// GNSS faults, resets and wind in a simulated flight: test_ekf_gnss.cpp.
 
 #include <gtest/gtest.h>
 
@@ -256,6 +257,118 @@ TEST(Ekf, PredictUsesTheFiniteDifferenceJacobianOfTheRk4Model) {
   expect_predict_matches_finite_differences(Integrator::Rk4);
 }
 
+using WindEkf = Ekf<ThrustAttitude>;
+using FilterMatrix = WindEkf::FilterMatrix;                 // 11 x 11
+using FilterState = Eigen::Matrix<double, WindEkf::kNz, 1>;  // [x (8), d (3)]
+
+EkfParams wind_params() {
+  EkfParams params;
+  params.process_noise = 0.3;
+  params.attitude_process_noise = 0.02;
+  params.estimate_wind = true;
+  params.wind_process_noise = 0.05;
+  params.initial_std_wind = 0.4;
+  return params;
+}
+
+TEST(Ekf, PredictWithWindStatesUsesTheFiniteDifferenceJacobianOfTheAugmentedMap) {
+  // The augmented map (x, d) -> (f_d(x, u) + G d, d), G = [ts^2/2 I; ts I; 0], differentiated
+  // by central differences; Q = blkdiag(Qd, q_d^2 ts I3).
+  const DiscreteModel<ThrustAttitude> model(ThrustAttitude{}, Integrator::Rk4, kDt);
+  const EkfParams params = wind_params();
+  WindEkf ekf(model, params);
+  TaState x;
+  x << 1.0, -2.0, 3.0, 0.5, -0.3, 0.2, 0.3, -0.2;
+  const Eigen::Vector3d wind(0.4, -0.2, 0.1);
+  const TaInput u(11.0, 0.2, -0.1);
+  const FilterMatrix p0 = coupled_covariance<11>(13);
+  ekf.reset_with_wind(x, wind, p0);
+  ekf.predict(u);
+
+  Eigen::Matrix<double, 8, 3> g = Eigen::Matrix<double, 8, 3>::Zero();
+  g.topRows<3>() = 0.5 * kDt * kDt * Eigen::Matrix3d::Identity();
+  g.middleRows<3>(3) = kDt * Eigen::Matrix3d::Identity();
+  const auto augmented_step = [&](const FilterState& z) {
+    FilterState next;
+    next << model.step(z.head<8>(), u) + g * z.tail<3>(), z.tail<3>();
+    return next;
+  };
+  FilterState z;
+  z << x, wind;
+  FilterMatrix f_fd;
+  constexpr double kStep = 1e-6;
+  for (int j = 0; j < 11; ++j) {
+    FilterState plus = z, minus = z;
+    plus(j) += kStep;
+    minus(j) -= kStep;
+    f_fd.col(j) = (augmented_step(plus) - augmented_step(minus)) / (2.0 * kStep);
+  }
+  FilterMatrix q = FilterMatrix::Zero();
+  q.topLeftCorner<8, 8>() = reference_process_covariance(kDt, 0.3, 0.02);
+  q.bottomRightCorner<3, 3>() = 0.05 * 0.05 * kDt * Eigen::Matrix3d::Identity();
+  const FilterMatrix p_expected = f_fd * p0 * f_fd.transpose() + q;
+  EXPECT_LT((ekf.filter_covariance() - p_expected).cwiseAbs().maxCoeff(),
+            1e-8 * p_expected.norm());
+  const FilterState z_expected = augmented_step(z);
+  EXPECT_LT((ekf.state() - z_expected.head<8>()).cwiseAbs().maxCoeff(), 1e-14);
+  EXPECT_EQ(ekf.wind_estimate(), wind);
+  EXPECT_EQ(ekf.covariance(), (ekf.filter_covariance().topLeftCorner<8, 8>()));
+  EXPECT_EQ(ekf.wind_covariance(), (ekf.filter_covariance().bottomRightCorner<3, 3>()));
+}
+
+TEST(Ekf, JosephUpdateWithWindStatesEqualsTheStandardFormAndMovesTheWindThroughItsCorrelation) {
+  const DiscreteModel<ThrustAttitude> model(ThrustAttitude{}, Integrator::Rk4, kDt);
+  WindEkf ekf(model, wind_params());
+  const FilterMatrix p = coupled_covariance<11>(5);
+  TaState x;
+  x << 1.0, -2.0, 3.0, 0.5, -0.3, 0.2, 0.3, -0.2;
+  const Eigen::Vector3d wind(0.1, 0.2, -0.3);
+  ekf.reset_with_wind(x, wind, p);
+  GnssFix fix;
+  fix.position = Eigen::Vector3d(1.3, -2.4, 2.9);
+  fix.sigma = 0.2;
+  ASSERT_TRUE(ekf.update_position(fix).accepted);
+
+  // Reference: K = P H' (H P H' + R)^-1 with an explicit inverse, P+ = (I - K H) P, on [x, d].
+  Eigen::Matrix<double, 3, 11> h = Eigen::Matrix<double, 3, 11>::Zero();
+  h.leftCols<3>().setIdentity();
+  const Eigen::Matrix3d s = h * p * h.transpose() + 0.04 * Eigen::Matrix3d::Identity();
+  const Eigen::Matrix<double, 11, 3> k = p * h.transpose() * s.inverse();
+  FilterState z;
+  z << x, wind;
+  const FilterState z_standard = z + k * (fix.position - h * z);
+  const FilterMatrix p_standard = (FilterMatrix::Identity() - k * h) * p;
+  EXPECT_LT((ekf.filter_covariance() - p_standard).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_LT((ekf.state() - z_standard.head<8>()).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_LT((ekf.wind_estimate() - z_standard.tail<3>()).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_GT((ekf.wind_estimate() - wind).norm(), 1e-3);  // the fix did move the wind
+}
+
+TEST(Ekf, WithoutWindStatesTheWindStaysExactlyZeroAndUncorrelated) {
+  // GIVEN a filter without wind states, reset with a wind and a full coupled covariance
+  const DiscreteModel<ThrustAttitude> model(ThrustAttitude{}, Integrator::Rk4, kDt);
+  EkfParams params = wind_params();
+  params.estimate_wind = false;
+  WindEkf ekf(model, params);
+  TaState x = TaState::Zero();
+  x(2) = 2.0;
+  ekf.reset_with_wind(x, Eigen::Vector3d(1.0, 1.0, 1.0), coupled_covariance<11>(9));
+  // WHEN it predicts and fuses fixes for 5 s
+  GnssFix fix;
+  for (int k = 0; k < 100; ++k) {
+    fix.position = Eigen::Vector3d(0.01 * k, 0.0, 2.0);
+    ASSERT_TRUE(ekf.update_position(fix).accepted);
+    ekf.predict(manoeuvre_input(k * kDt));
+  }
+  // THEN the wind, its covariance and its correlations are exactly zero, and the full NEES
+  // is the nx-state NEES
+  EXPECT_EQ(ekf.wind_estimate(), Eigen::Vector3d::Zero());
+  EXPECT_EQ(ekf.filter_covariance().bottomRows<3>(), (Eigen::Matrix<double, 3, 11>::Zero()));
+  EXPECT_EQ(ekf.filter_covariance().rightCols<3>(), (Eigen::Matrix<double, 11, 3>::Zero()));
+  EXPECT_EQ(ekf.nees(x, Eigen::Vector3d(0.5, 0.0, 0.0)), ekf.nees(x));
+  EXPECT_TRUE(std::isnan(ekf.wind_nees(Eigen::Vector3d::Zero())));
+}
+
 TEST(Ekf, NeesAndNisAreChiSquareConsistentOnTheAssumedSystem) {
   // GIVEN the truth is the filter's own model with its own noise, GNSS 20 Hz, sigma 0.1 m
   constexpr int kSeeds = 8;
@@ -476,6 +589,20 @@ TEST(Ekf, RejectsBadParametersAtSetup) {
   EkfParams zero_std;
   zero_std.initial_std_attitude = 0.0;
   EXPECT_THROW((Ekf<ThrustAttitude>(model, zero_std)), std::invalid_argument);
+  EkfParams zero_reset;
+  zero_reset.reset_after = 0.0;
+  EXPECT_THROW((Ekf<ThrustAttitude>(model, zero_reset)), std::invalid_argument);
+  EkfParams zero_wind_std;
+  zero_wind_std.estimate_wind = true;
+  zero_wind_std.initial_std_wind = 0.0;
+  EXPECT_THROW((Ekf<ThrustAttitude>(model, zero_wind_std)), std::invalid_argument);
+  EkfParams negative_wind_noise;
+  negative_wind_noise.estimate_wind = true;
+  negative_wind_noise.wind_process_noise = -0.01;
+  EXPECT_THROW((Ekf<ThrustAttitude>(model, negative_wind_noise)), std::invalid_argument);
+  // The wind parameters are not looked at without wind states.
+  negative_wind_noise.estimate_wind = false;
+  EXPECT_NO_THROW((Ekf<ThrustAttitude>(model, negative_wind_noise)));
 }
 
 }  // namespace
