@@ -1,17 +1,21 @@
 // Scenario files (SPEC 2): read, guard against hostile text, parse with yaml-cpp, then walk
 // the schema and collect every problem before throwing.
 //
-// Three stages, each stopping the next when it fails:
+// Three stages, each stopping the next when it fails (limits: scenario_limits in the header):
 //   1. text: size <= 1 MiB, UTF-8 without NUL or control bytes;
 //   2. structure (yaml-cpp's event parser, no tree built): syntax, nesting depth <= 64,
-//      node count <= 100000, no aliases, one document;
-//   3. schema: a YAML::Node tree walked by Value/Map readers that know their key path.
+//      at most 100000 values, no aliases, one document;
+//   3. schema: a YAML::Node tree walked by Value/Map readers that know their key path; then
+//      the combinations (linear_mpc needs double_integrator, ...) and the sizes of the run.
 // Stage 2 keeps yaml-cpp's recursion shallow: yaml-cpp 0.7 does bound its own recursion
 // (DepthGuard<2000>, reported only as "bad file"), but our handler stops it at depth 65 with
 // a clear message, and rejecting aliases makes "billion laughs" files fail at the first '*'.
 
 #include "sidestep/io/scenario_loader.hpp"
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
 #include <yaml-cpp/eventhandler.h>
 #include <yaml-cpp/yaml.h>
 
@@ -19,12 +23,12 @@
 #include <cerrno>
 #include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <initializer_list>
 #include <limits>
-#include <memory>
 #include <optional>
 #include <span>
 #include <sstream>
@@ -36,11 +40,9 @@ namespace sidestep {
 
 namespace {
 
-constexpr std::size_t kMaxFileBytes = std::size_t{1} << 20;  // 1 MiB
-constexpr int kMaxNesting = 64;          // a scenario needs 4 levels; far above any real file
-constexpr long kMaxNodes = 100000;       // ~15 nodes per obstacle: room for thousands
-constexpr std::size_t kMaxIssues = 100;  // beyond this, one summary line
-constexpr double kMaxSteps = 1e6;        // SPEC 2: duration at most 1e6 steps of dt
+// The limits are documented where users can see them: scenario_loader.hpp.
+using namespace scenario_limits;
+
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
 // ---------------------------------------------------------------------------------------
@@ -89,7 +91,9 @@ std::string quoted(std::string_view text) {
   return out + "'";
 }
 
+/// Shortest round-trip text; integral values below 1e15 in plain digits (1000000, not 1e+06).
 std::string format_number(double value) {
+  if (value == std::floor(value) && std::abs(value) < 1e15) return std::to_string(static_cast<long long>(value));
   char buffer[32];
   const auto result = std::to_chars(buffer, buffer + sizeof buffer, value);
   return std::string(buffer, result.ptr);
@@ -222,7 +226,7 @@ struct StructureRejected {
 
 class StructureGuard final : public YAML::EventHandler {
  public:
-  void OnDocumentStart(const YAML::Mark&) override {}
+  void OnDocumentStart(const YAML::Mark& mark) override { document_start_ = mark; }
   void OnDocumentEnd() override {}
   void OnNull(const YAML::Mark& mark, YAML::anchor_t) override { count(mark); }
   void OnAlias(const YAML::Mark& mark, YAML::anchor_t) override {
@@ -244,10 +248,13 @@ class StructureGuard final : public YAML::EventHandler {
 
   static int line_of(const YAML::Mark& mark) { return mark.is_null() ? 0 : mark.line + 1; }
 
+  /// Where the last document began (its first token: '---' or the first value).
+  const YAML::Mark& document_start() const { return document_start_; }
+
  private:
   void count(const YAML::Mark& mark) {
-    if (++nodes_ > kMaxNodes) {
-      throw StructureRejected{line_of(mark), "more than " + std::to_string(kMaxNodes) +
+    if (++nodes_ > kMaxValues) {
+      throw StructureRejected{line_of(mark), "more than " + std::to_string(kMaxValues) +
                                                  " YAML values; this is not a plausible scenario file"};
     }
   }
@@ -261,6 +268,7 @@ class StructureGuard final : public YAML::EventHandler {
 
   int depth_ = 0;
   long nodes_ = 0;
+  YAML::Mark document_start_ = YAML::Mark::null_mark();
 };
 
 bool check_structure(const std::string& text, IssueLog& log) {
@@ -270,7 +278,20 @@ bool check_structure(const std::string& text, IssueLog& log) {
     YAML::Parser parser(stream);
     parser.HandleNextDocument(guard);
     if (parser.HandleNextDocument(guard)) {
-      log.add(0, "", "more than one YAML document ('---'); a scenario file holds exactly one");
+      // Either a real second document, or text yaml-cpp could not fit into the first one and
+      // did not reject (it leaves a stray ',' or ')' unread and starts a "document" there).
+      const YAML::Mark& mark = guard.document_start();
+      const std::size_t offset =
+          mark.is_null() ? text.size() : std::min(text.size(), static_cast<std::size_t>(std::max(0, mark.pos)));
+      const std::string_view rest = std::string_view(text).substr(offset);
+      if (rest.starts_with("---")) {
+        log.add(StructureGuard::line_of(mark), "",
+                "a second YAML document ('---'); a scenario file holds exactly one");
+      } else {
+        log.add(StructureGuard::line_of(mark), "",
+                "not valid YAML: unexpected " + quoted(rest.substr(0, rest.find('\n'))) +
+                    " after the end of the document's top-level value");
+      }
       return false;
     }
   } catch (const StructureRejected& rejected) {
@@ -295,7 +316,7 @@ struct Range {
   bool contains(double x) const { return (low_open ? x > low : x >= low) && x <= high; }
   std::string describe() const {
     if (high == kInf) return std::string(low_open ? "> " : ">= ") + format_number(low);
-    return "in [" + format_number(low) + ", " + format_number(high) + "]";
+    return std::string(low_open ? "in (" : "in [") + format_number(low) + ", " + format_number(high) + "]";
   }
 };
 
@@ -523,7 +544,13 @@ class Map {
       }
       const std::string& name = key.Scalar();
       if (std::find(allowed.begin(), allowed.end(), name) == allowed.end()) {
-        log_->add(key_line, child_path(name), unknown_key_message(name, allowed));
+        // A hostile key can be long: yaml-cpp limits simple keys to 1024 characters, but not
+        // explicit ones ('? key'). Show its start, cut at a UTF-8 character boundary.
+        constexpr std::size_t kMaxKeyShown = 64;
+        std::size_t cut = std::min(name.size(), kMaxKeyShown);
+        while (cut < name.size() && cut > 0 && (static_cast<unsigned char>(name[cut]) & 0xC0) == 0x80) --cut;
+        const std::string shown = cut == name.size() ? name : name.substr(0, cut) + "...";
+        log_->add(key_line, child_path(shown), unknown_key_message(name, allowed));
         continue;
       }
       if (const Entry* first = find(name)) {
@@ -677,17 +704,24 @@ void read_name(const Map& top, Scenario& s) {
   s.name = *name;
 }
 
-void read_timing(const Map& top, Scenario& s) {
-  const bool dt_ok = top.number("dt", s.dt, kPositive, Need::Required);
+/// Returns whether dt and duration are valid (so that s.steps() is K).
+bool read_timing(const Map& top, Scenario& s) {
+  const bool dt_ok = top.number("dt", s.dt, Range{0.0, kMaxDt, true}, Need::Required);
   const bool duration_ok = top.number("duration", s.duration, kPositive, Need::Required);
-  if (!dt_ok || !duration_ok) return;
-  const double steps = s.duration / s.dt;
-  if (steps > kMaxSteps) {
-    top.error("duration", "duration / dt = " + format_number(steps) + " steps; at most " +
-                              std::to_string(static_cast<long>(kMaxSteps)) + " are allowed");
-  } else if (s.steps() < 1) {
-    top.error("duration", "shorter than one controller step (dt = " + format_number(s.dt) + " s)");
+  if (!dt_ok || !duration_ok) return false;
+  // K = duration / dt rounded to the nearest integer (SPEC 5), computed here in double so
+  // that 1e300 / 1e-300 is compared, not cast.
+  const double steps = std::floor(s.duration / s.dt + 0.5);
+  if (steps > static_cast<double>(kMaxSteps)) {
+    top.error("duration", "duration / dt = " + format_number(s.duration / s.dt) + " steps; at most " +
+                              std::to_string(kMaxSteps) + " are allowed");
+    return false;
   }
+  if (steps < 1.0) {
+    top.error("duration", "shorter than one controller step (dt = " + format_number(s.dt) + " s)");
+    return false;
+  }
+  return true;
 }
 
 /// Returns start.position when it was read (for the obstacle check).
@@ -713,11 +747,20 @@ std::optional<Value> read_target(const Map& top, Scenario& s) {
   return position_ok ? target->get("position") : std::nullopt;
 }
 
-/// Returns, for each sphere kept in s.obstacles, its index in the file (invalid ones are left out).
-std::vector<std::size_t> read_obstacles(const Map& top, Scenario& s) {
+/// Returns, for each sphere kept in s.obstacles, its index in the file (invalid ones are left
+/// out). `count` is the number of entries in the file, or nullopt when that is too many.
+std::vector<std::size_t> read_obstacles(const Map& top, Scenario& s, std::optional<std::size_t>& count) {
   std::vector<std::size_t> file_index;
+  count = 0;
   const auto items = top.list("obstacles");
   if (!items) return file_index;
+  count = items->size();
+  if (items->size() > static_cast<std::size_t>(kMaxObstacles)) {
+    top.error("obstacles", std::to_string(items->size()) + " spheres; at most " + std::to_string(kMaxObstacles) +
+                               " are allowed");
+    count = std::nullopt;
+    return file_index;
+  }
   for (std::size_t i = 0; i < items->size(); ++i) {
     const auto fields = (*items)[i].map({"center", "radius", "velocity"});
     if (!fields) continue;
@@ -758,16 +801,27 @@ void read_input_bounds(const Map& controller, std::optional<ModelKind> model, Co
   config.input_max = high;
 }
 
-void read_controller(const Map& top, std::optional<ModelKind> model, Scenario& s) {
+/// What read_controller leaves for the size checks: the horizon and type when they are valid.
+struct ControllerRead {
+  std::optional<int> horizon;
+  std::optional<ControllerKind> type;
+};
+
+ControllerRead read_controller(const Map& top, std::optional<ModelKind> model, Scenario& s) {
   const auto controller =
       top.map("controller", {"type", "horizon", "integrator", "weights", "input_bounds", "solver"}, Need::Required);
-  if (!controller) return;
+  if (!controller) return {};
+  ControllerRead read;
   ControllerConfig& config = s.controller;
-  if (controller->choice("type", config.type, kControllers, Need::Required) &&
-      config.type == ControllerKind::LinearMpc && model == ModelKind::ThrustAttitude) {
-    controller->error("type", "linear_mpc needs model double_integrator (thrust_attitude is nonlinear; use nmpc)");
+  if (controller->choice("type", config.type, kControllers, Need::Required)) {
+    read.type = config.type;
+    if (config.type == ControllerKind::LinearMpc && model == ModelKind::ThrustAttitude) {
+      controller->error("type", "linear_mpc needs model double_integrator (thrust_attitude is nonlinear; use nmpc)");
+    }
   }
-  controller->integer("horizon", config.horizon, 1, 1000);
+  if (controller->integer("horizon", config.horizon, 1, kMaxHorizon) || !controller->has("horizon")) {
+    read.horizon = config.horizon;
+  }
 
   if (model == ModelKind::ThrustAttitude) {
     controller->choice("integrator", config.integrator, kThrustAttitudeIntegrators);
@@ -790,9 +844,10 @@ void read_controller(const Map& top, std::optional<ModelKind> model, Scenario& s
 
   if (const auto solver = controller->map("solver", {"tolerance", "max_iterations", "time_limit"})) {
     solver->number("tolerance", config.solver.tolerance, kPositive);
-    solver->integer("max_iterations", config.solver.max_iterations, 1, 1000000);
+    solver->integer("max_iterations", config.solver.max_iterations, 1, kMaxSolverIterations);
     solver->number("time_limit", config.solver.time_limit, kPositive);
   }
+  return read;
 }
 
 /// [start, end) with start < end, both finite (s).
@@ -810,9 +865,15 @@ std::optional<std::pair<double, double>> read_interval(const Value& start_value,
 void read_gnss(const Map& estimator, GnssConfig& gnss) {
   const auto fields = estimator.map("gnss", {"rate", "sigma", "outages", "glitches"});
   if (!fields) return;
-  fields->number("rate", gnss.rate, kPositive);
+  fields->number("rate", gnss.rate, Range{0.0, kMaxGnssRate, true});
   fields->number("sigma", gnss.sigma, kPositive);
-  if (const auto outages = fields->list("outages")) {
+  const auto too_many = [&](std::string_view key, std::size_t count) {
+    if (count <= static_cast<std::size_t>(kMaxGnssIntervals)) return false;
+    fields->error(key, std::to_string(count) + " intervals; at most " + std::to_string(kMaxGnssIntervals) +
+                           " are allowed");
+    return true;
+  };
+  if (const auto outages = fields->list("outages"); outages && !too_many("outages", outages->size())) {
     for (const Value& outage : *outages) {
       const auto interval = outage.list();
       if (!interval) continue;
@@ -823,7 +884,7 @@ void read_gnss(const Map& estimator, GnssConfig& gnss) {
       if (const auto times = read_interval((*interval)[0], (*interval)[1])) gnss.outages.push_back(*times);
     }
   }
-  if (const auto glitches = fields->list("glitches")) {
+  if (const auto glitches = fields->list("glitches"); glitches && !too_many("glitches", glitches->size())) {
     for (const Value& item : *glitches) {
       const auto glitch_fields = item.map({"start", "end", "offset"});
       if (!glitch_fields) continue;
@@ -874,7 +935,7 @@ void read_sensing(const Map& top, Scenario& s) {
 void read_simulation(const Map& top, Scenario& s) {
   const auto simulation = top.map("simulation", {"substeps", "seed"});
   if (!simulation) return;
-  simulation->integer("substeps", s.simulation.substeps, 1, 1000);
+  simulation->integer("substeps", s.simulation.substeps, 1, kMaxSubsteps);
   simulation->integer<std::uint64_t>("seed", s.simulation.seed, 0, std::numeric_limits<std::uint64_t>::max());
 }
 
@@ -888,6 +949,29 @@ void check_clear_of_obstacles(const Value& position, const Eigen::Vector3d& p, c
       position.error("inside obstacles[" + std::to_string(file_index[j]) + "] at t = 0 (" + format_number(distance) +
                      " m from its centre, radius " + format_number(sphere.radius) + " m)");
     }
+  }
+}
+
+/// Sizes that are each in range but together too much for one run (scenario_limits).
+void check_run_size(const Map& top, const Scenario& s, bool timing_ok, std::optional<std::size_t> obstacle_count,
+                    const ControllerRead& controller) {
+  if (!obstacle_count || !controller.horizon) return;
+  const double spheres = static_cast<double>(*obstacle_count);
+  const double horizon = *controller.horizon;
+  const double constraints = horizon * spheres;
+  if (controller.type == ControllerKind::Nmpc && constraints > static_cast<double>(kMaxObstacleConstraints)) {
+    top.error("obstacles", "horizon x spheres = " + format_number(horizon) + " x " + format_number(spheres) + " = " +
+                               format_number(constraints) + " obstacle constraints per solve; at most " +
+                               std::to_string(kMaxObstacleConstraints) + " are allowed");
+  }
+  if (!timing_ok) return;
+  const double steps = std::floor(s.duration / s.dt + 0.5);
+  const double logged = steps * (spheres + horizon + 1.0);
+  if (logged > kMaxLoggedPositions) {
+    top.error("duration", "steps x (spheres + horizon + 1) = " + format_number(steps) + " x " +
+                              format_number(spheres + horizon + 1.0) + " = " + format_number(logged) +
+                              " positions to log; at most " + format_number(kMaxLoggedPositions) +
+                              " (shorten the run or the horizon, or use fewer spheres)");
   }
 }
 
@@ -909,18 +993,20 @@ Scenario read_scenario(const YAML::Node& root, IssueLog& log) {
     model = kind;
     s.model = kind;
   }
-  read_timing(top, s);
+  const bool timing_ok = read_timing(top, s);
   const auto start_position = read_start(top, model, s);
   const auto target_position = read_target(top, s);
-  const auto obstacle_index = read_obstacles(top, s);
+  std::optional<std::size_t> obstacle_count;
+  const auto obstacle_index = read_obstacles(top, s, obstacle_count);
   if (start_position) check_clear_of_obstacles(*start_position, s.start_position, s, obstacle_index);
   if (target_position) check_clear_of_obstacles(*target_position, s.target_position, s, obstacle_index);
   top.number("safety_margin", s.safety_margin, kNonNegative);
-  read_controller(top, model, s);
+  const ControllerRead controller = read_controller(top, model, s);
   read_estimator(top, s);
   read_disturbance(top, s);
   read_sensing(top, s);
   read_simulation(top, s);
+  check_run_size(top, s, timing_ok, obstacle_count, controller);
   return s;
 }
 
@@ -968,28 +1054,40 @@ Scenario parse_scenario(const std::string& yaml_text, const std::string& file) {
 
 Scenario load_scenario(const std::string& path) {
   IssueLog log(path);
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> file(std::fopen(path.c_str(), "rb"), &std::fclose);
-  if (!file) {
-    log.add(0, "", std::string("cannot open the file: ") + std::strerror(errno));
+  const auto fail = [&](const std::string& message) {
+    log.add(0, "", message);
     log.throw_if_any();
+  };
+  // O_NONBLOCK: opening a FIFO that no one writes to must not wait forever. Reads block again
+  // below; a FIFO without a writer then reads as empty.
+  const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  if (fd < 0) fail(std::string("cannot open the file: ") + std::strerror(errno));
+  struct Closer {
+    int fd;
+    ~Closer() { ::close(fd); }
+  } const closer{fd};
+  struct stat info {};
+  if (::fstat(fd, &info) != 0) fail(std::string("cannot read the file: ") + std::strerror(errno));
+  if (S_ISDIR(info.st_mode)) fail(std::string("cannot read the file: ") + std::strerror(EISDIR));
+  const std::string too_large =
+      "the file is larger than 1 MiB (" + std::to_string(kMaxFileBytes) + " bytes), the limit for scenario files";
+  if (S_ISREG(info.st_mode) && static_cast<std::uintmax_t>(info.st_size) > kMaxFileBytes) fail(too_large);
+  const int flags = ::fcntl(fd, F_GETFL);
+  if (flags < 0 || ::fcntl(fd, F_SETFL, flags & ~O_NONBLOCK) != 0) {
+    fail(std::string("cannot read the file: ") + std::strerror(errno));
   }
-  // Read at most one byte past the limit, so a huge file (or /dev/zero) is refused unread.
+  // Read at most one buffer past the limit, so a growing file, a pipe or /dev/zero is refused
+  // after 1 MiB.
   std::string text;
   char buffer[65536];
   while (text.size() <= kMaxFileBytes) {
-    const std::size_t got = std::fread(buffer, 1, sizeof buffer, file.get());
-    text.append(buffer, got);
-    if (got < sizeof buffer) break;
+    const ::ssize_t got = ::read(fd, buffer, sizeof buffer);
+    if (got < 0 && errno == EINTR) continue;
+    if (got < 0) fail(std::string("cannot read the file: ") + std::strerror(errno));
+    if (got == 0) break;
+    text.append(buffer, static_cast<std::size_t>(got));
   }
-  if (std::ferror(file.get())) {
-    log.add(0, "", std::string("cannot read the file: ") + std::strerror(errno));
-    log.throw_if_any();
-  }
-  if (text.size() > kMaxFileBytes) {
-    log.add(0, "", "the file is larger than 1 MiB (" + std::to_string(kMaxFileBytes) +
-                       " bytes), the limit for scenario files");
-    log.throw_if_any();
-  }
+  if (text.size() > kMaxFileBytes) fail(too_large);
   Scenario scenario = parse_scenario(text, path);
   scenario.source_file = path;
   return scenario;

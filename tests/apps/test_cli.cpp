@@ -1,9 +1,12 @@
 // The command line as a user meets it (SPEC 4): exit codes, messages, what is written.
 
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 
 #include <cmath>
+#include <cstdint>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -201,6 +204,130 @@ TEST_F(Cli, OneSeedGivesTheSameTrajectoryApartFromSolveTime) {
     if (k > 0) a[k][static_cast<std::size_t>(solve)] = b[k][static_cast<std::size_t>(solve)] = "";
     EXPECT_EQ(a[k], b[k]) << "row " << k;
   }
+}
+
+// ---------------------------------------------------------------------------------------
+// Hostile input (issue 2, item 8): each file exits 2 naming itself, writes nothing, and
+// ends quickly. The binary runs under `timeout`, so a hang ends as exit 124 and fails.
+
+class CliHostile : public Cli {
+ protected:
+  Outcome run_bounded(const std::string& args) {
+    const fs::path out = dir_ / "stdout.txt", err = dir_ / "stderr.txt";
+    const std::string command =
+        "timeout -k 10 120 " + kBinary + " " + args + " </dev/null >" + out.string() + " 2>" + err.string();
+    const int status = std::system(command.c_str());
+    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, read_text(out), read_text(err)};
+  }
+
+  /// `validate` and `run` both exit 2 on `file`, name it with `message` on stderr, write nothing.
+  void expect_refused(const std::string& file, const std::string& message) {
+    SCOPED_TRACE(file);
+    const Outcome validated = run_bounded("validate " + file);
+    EXPECT_EQ(validated.exit_code, 2) << validated.err;
+    EXPECT_NE(validated.err.find("error: " + file), std::string::npos) << validated.err;
+    EXPECT_NE(validated.err.find(message), std::string::npos) << validated.err;
+    EXPECT_TRUE(validated.out.empty()) << validated.out;
+
+    const fs::path runs = dir_ / "runs";
+    const fs::path good = write("good.yaml", kLinearFreeShort);
+    const Outcome ran = run_bounded("run " + good.string() + " " + file + " --out " + runs.string());
+    EXPECT_EQ(ran.exit_code, 2) << ran.err;
+    EXPECT_NE(ran.err.find(message), std::string::npos) << ran.err;
+    EXPECT_FALSE(fs::exists(runs)) << "nothing may be written when any file is bad";
+  }
+
+  fs::path write_bytes(const std::string& name, const std::string& bytes) {
+    const fs::path path = dir_ / name;
+    std::ofstream(path, std::ios::binary) << bytes;
+    return path;
+  }
+};
+
+TEST_F(CliHostile, DeeplyNestedFlowAndBlockListsAreRefused) {
+  expect_refused(write("flow.yaml", "name: " + std::string(100000, '[')).string(), "nested more than 64 levels");
+  std::string dashes;
+  for (int i = 0; i < 100000; ++i) dashes += "- ";
+  expect_refused(write("block.yaml", dashes + "1\n").string(), "nested more than 64 levels");
+}
+
+TEST_F(CliHostile, AliasBombIsRefused) {
+  std::string yaml = "name: t\na0: &a0 [lol, lol, lol, lol, lol, lol, lol, lol, lol, lol]\n";
+  for (int i = 1; i < 12; ++i) {
+    const std::string prev = "*a" + std::to_string(i - 1);
+    yaml += "a" + std::to_string(i) + ": &a" + std::to_string(i) + " [" + prev;
+    for (int k = 0; k < 9; ++k) yaml += ", " + prev;
+    yaml += "]\n";
+  }
+  expect_refused(write("laughs.yaml", yaml).string(), ":3: YAML aliases ('*name') are not allowed");
+}
+
+TEST_F(CliHostile, BinaryJunkNulBytesAndUtf16AreRefused) {
+  std::string junk;
+  std::uint32_t state = 2024;
+  for (int i = 0; i < 65536; ++i) {
+    state = state * 1664525u + 1013904223u;
+    junk += static_cast<char>(state >> 24);
+  }
+  expect_refused(write_bytes("junk.bin", junk).string(), "a scenario file must be");
+  expect_refused(write_bytes("nul.yaml", std::string("name: t\nmodel: thrust\0attitude\n", 31)).string(),
+                 ":2: NUL byte at offset 21");
+  expect_refused(write_bytes("utf16.yaml", std::string("\xFF\xFEn\0a\0m\0e\0:\0 \0t\0", 16)).string(), "UTF-8");
+}
+
+TEST_F(CliHostile, HugeSparseFileAndEndlessDeviceAreRefusedUnread) {
+  const fs::path huge = write("huge.yaml", "name: t\n");
+  fs::resize_file(huge, std::uintmax_t{8} << 30);  // 8 GiB of hole
+  expect_refused(huge.string(), "larger than 1 MiB");
+  expect_refused("/dev/zero", "larger than 1 MiB");
+}
+
+TEST_F(CliHostile, FifoWithoutAWriterIsReadAsEmptyInsteadOfWaiting) {
+  const fs::path fifo = dir_ / "fifo.yaml";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  expect_refused(fifo.string(), "the file is empty");
+}
+
+TEST_F(CliHostile, SyntaxErrorsYamlCppMightMisreadAreRefused) {
+  expect_refused(write("comma.yaml", ",").string(), ":1: not valid YAML");
+  expect_refused(write("unclosed.yaml", "name: t\nstart: {position: [0, 0, 0}\n").string(), "not valid YAML");
+  expect_refused(write("colon.yaml", "[[:").string(), "not valid YAML");
+}
+
+TEST_F(CliHostile, HorizonOfTenToTheNineIsRefused) {
+  const std::string yaml = std::string(kLinearFreeShort).replace(std::string(kLinearFreeShort).find("horizon: 8"), 10,
+                                                                 "horizon: 1e9");
+  expect_refused(write("horizon.yaml", yaml).string(),
+                 ":10: controller.horizon: must be an integer in [1, 1000], got 1e9");
+}
+
+TEST_F(CliHostile, RunsTooLongOrTooLargeForMemoryAreRefused) {
+  // 1e9 s of 1 ms steps: 1e12 steps, against SPEC 2's 1e6.
+  std::string steps = kLinearFreeShort;
+  steps.replace(steps.find("dt: 0.2"), 7, "dt: 0.001").replace(steps.find("duration: 2.0"), 13, "duration: 1e9");
+  expect_refused(write("steps.yaml", steps).string(), "duration: duration / dt = 1000000000000 steps; at most 1000000");
+
+  // Each in range, together 1e6 steps x 1001 predicted positions (24 GB of log).
+  std::string logged = kLinearFreeShort;
+  logged.replace(logged.find("dt: 0.2"), 7, "dt: 0.001")
+      .replace(logged.find("duration: 2.0"), 13, "duration: 1000")
+      .replace(logged.find("horizon: 8"), 10, "horizon: 1000");
+  expect_refused(write("logged.yaml", logged).string(), "positions to log; at most 50000000");
+
+  // N = 1000 stages x 1000 spheres: 1e6 obstacle constraints in every NMPC solve.
+  std::string spheres = "obstacles:\n";
+  for (int j = 0; j < 1000; ++j) spheres += "  - {center: [" + std::to_string(100 + j) + ", 100, 100], radius: 0.1}\n";
+  const std::string constraints = std::string(R"(
+name: many-spheres
+model: thrust_attitude
+dt: 0.05
+duration: 1
+start: {position: [0, 0, 1]}
+target: {position: [5, 0, 1]}
+controller: {type: nmpc, horizon: 1000}
+)") + spheres;
+  expect_refused(write("constraints.yaml", constraints).string(),
+                 "obstacles: horizon x spheres = 1000 x 1000 = 1000000 obstacle constraints per solve");
 }
 
 }  // namespace

@@ -403,6 +403,44 @@ TEST(ScenarioLoader, MultiErrorFileReportsEveryProblemWithLineAndKeyPath) {
   EXPECT_EQ(issue_at(issues, "dt").to_string(), "t.yaml:3: dt: expected a number, got 'fast'");
 }
 
+TEST(ScenarioLoader, OneProblemInEverySectionIsEachReported) {
+  const std::string yaml =
+      "name: t\n"                                                         // 1
+      "description: [x]\n"                                                // 2
+      "model: double_integrator\n"                                        // 3
+      "dt: 0\n"                                                           // 4
+      "duration: -1\n"                                                    // 5
+      "start: {position: [0, 0, 0], attitude: [0, 0]}\n"                  // 6
+      "target: {position: [1, 0, 0], tolerance: .nan}\n"                  // 7
+      "obstacles: [{center: [9, 9, 9], radius: 1, colour: red}]\n"        // 8
+      "safety_margin: -1\n"                                               // 9
+      "controller: {type: nmpc, integrator: rk4, input_bounds: {min: [1, 1, 1], max: [0, 1, 1]}}\n"  // 10
+      "estimator: {type: ekf, gnss: {sigma: 0, outages: [[2, 1]]}}\n"     // 11
+      "disturbance: {wind: [0, 0]}\n"                                     // 12
+      "sensing: {range: -8}\n"                                            // 13
+      "simulation: {substeps: 0, seed: 1.5}\n";                           // 14
+  const auto issues = issues_of(yaml);
+  const std::vector<std::pair<int, std::string>> expected = {
+      {2, "description"},
+      {4, "dt"},
+      {5, "duration"},
+      {6, "start.attitude"},
+      {7, "target.tolerance"},
+      {8, "obstacles[0].colour"},
+      {9, "safety_margin"},
+      {10, "controller.integrator"},
+      {10, "controller.input_bounds.min"},
+      {11, "estimator.gnss.sigma"},
+      {11, "estimator.gnss.outages[0][1]"},
+      {12, "disturbance.wind"},
+      {13, "sensing.range"},
+      {14, "simulation.substeps"},
+      {14, "simulation.seed"},
+  };
+  ASSERT_EQ(issues.size(), expected.size()) << all_messages(issues);
+  for (const auto& [line, key_path] : expected) EXPECT_EQ(issue_at(issues, key_path).line, line) << key_path;
+}
+
 TEST(ScenarioLoader, MoreThanAHundredProblemsAreCappedWithASummaryLine) {
   std::string yaml = base_with("", "");
   for (int i = 0; i < 150; ++i) yaml += "unknown_" + std::to_string(i) + ": 1\n";
@@ -463,7 +501,7 @@ TEST_F(ScenarioLoaderFile, ProblemsInALoadedFileNameThatFile) {
   write(base_with("dt", "dt: -1\n"));
   const auto issues = issues_of_file(path_.string());
   ASSERT_EQ(issues.size(), 1u);
-  EXPECT_EQ(issues[0].to_string(), path_.string() + ":3: dt: must be > 0, got -1");
+  EXPECT_EQ(issues[0].to_string(), path_.string() + ":3: dt: must be in (0, 1000], got -1");
 }
 
 TEST(ScenarioLoader, TextLargerThanOneMebibyteIsRejectedBeforeParsing) {
@@ -499,10 +537,46 @@ TEST(ScenarioLoader, TopLevelThatIsNotAMappingIsRejected) {
   }
 }
 
-TEST(ScenarioLoader, MoreThanOneDocumentIsRejected) {
+TEST(ScenarioLoader, MoreThanOneDocumentIsRejectedAtTheSecond) {
   const auto issues = issues_of(base_with("", "") + "---\nname: second\n");
   ASSERT_EQ(issues.size(), 1u);
-  EXPECT_TRUE(contains(issues[0].message, "more than one YAML document")) << issues[0].message;
+  EXPECT_EQ(issues[0].line, 11);
+  EXPECT_TRUE(contains(issues[0].message, "a second YAML document ('---')")) << issues[0].message;
+}
+
+// yaml-cpp 0.7 accepts some invalid text without an exception: it stops the document before a
+// stray token and starts a "document" there (jbeder/yaml-cpp#1040, falcosecurity/falco#3281,
+// where LoadAll then loops forever). Such text must be a syntax error with its line, not a
+// second document, a hang or a scenario.
+TEST(ScenarioLoader, StrayTextYamlCppLeavesUnreadIsASyntaxError) {
+  const auto comma = issues_of(",");
+  ASSERT_EQ(comma.size(), 1u);
+  EXPECT_EQ(comma[0].to_string(),
+            "t.yaml:1: not valid YAML: unexpected ',' after the end of the document's top-level value");
+
+  const std::string falco =
+      "- macro: m\n"                     // 1
+      "  condition:\n"                   // 2
+      "    (a in (\n"                    // 3
+      "\"/usr/bin/x\",\n"                // 4
+      "    \"-c rsync\"\n"               // 5
+      "    )  )\n";                      // 6
+  const auto issues = issues_of(falco);
+  ASSERT_EQ(issues.size(), 1u) << all_messages(issues);
+  EXPECT_EQ(issues[0].line, 4);
+  EXPECT_TRUE(contains(issues[0].message, "not valid YAML: unexpected '\"/usr/bin/x\",'")) << issues[0].message;
+}
+
+TEST(ScenarioLoader, InputsThatBrokeYamlCppBeforeAreSyntaxErrors) {
+  // "[[:" ran yaml-cpp 0.6 out of memory (jbeder/yaml-cpp#793); the others are fuzzer finds.
+  for (const std::string yaml : {"[[:", "{!:", "- !+(.,.)", "<< : [:]ore-max-padding, *auto-init-128]",
+                                 "a: [1, 2\nb: 3\n", "{a: 1, [2 b:, 3}"}) {
+    SCOPED_TRACE(yaml);
+    const auto issues = issues_of(yaml);
+    ASSERT_EQ(issues.size(), 1u) << all_messages(issues);
+    EXPECT_TRUE(contains(issues[0].message, "not valid YAML")) << issues[0].message;
+    EXPECT_GE(issues[0].line, 1);
+  }
 }
 
 // ---------------------------------------------------------------------------------------
@@ -611,6 +685,29 @@ TEST(ScenarioLoader, WrongTypesAreReported) {
       {"estimator", "estimator:\n  gnss: {outages: [8]}\n", "estimator.gnss.outages[0]", "expected a list, got '8'"},
       {"estimator", "estimator:\n  gnss: {outages: [[8, 9, 11]]}\n", "estimator.gnss.outages[0]",
        "expected [start, end] (s), got a list of 3"},
+      {"description", "description: [a, b]\n", "description", "expected text, got a list of 2"},
+      {"model", "model: {kind: thrust_attitude}\n", "model", "expected one of thrust_attitude, double_integrator"},
+      {"obstacles", "obstacles:\n  - {center: [9, 9, 9], radius: 1, velocity: [0, 1]}\n", "obstacles[0].velocity",
+       "expected a list of 3 numbers, got 2 values"},
+      {"obstacles", "obstacles:\n  - {center: [9, 9, 9], radius: [1]}\n", "obstacles[0].radius",
+       "expected a number, got a list of 1"},
+      {"safety_margin", "safety_margin: half\n", "safety_margin", "expected a number, got 'half'"},
+      {"controller", "controller:\n  type: nmpc\n  weights: [3, 0, 0, 10, 0]\n", "controller.weights",
+       "expected a mapping with keys position, velocity, input, terminal_position, terminal_velocity"},
+      {"controller", "controller:\n  type: nmpc\n  input_bounds: {min: 5, max: [13.5, 0.35, 0.35]}\n",
+       "controller.input_bounds.min", "expected a list of 3 numbers, got '5'"},
+      {"controller", "controller:\n  type: nmpc\n  solver: {max_iterations: many}\n",
+       "controller.solver.max_iterations", "expected a number, got 'many'"},
+      {"estimator", "estimator: ekf\n", "estimator", "expected a mapping with keys type, process_noise"},
+      {"estimator", "estimator:\n  gnss: {glitches: [[5, 6]]}\n", "estimator.gnss.glitches[0]",
+       "expected a mapping with keys start, end, offset"},
+      {"estimator", "estimator:\n  gnss: {glitches: [{start: 5, end: 6}]}\n", "estimator.gnss.glitches[0].offset",
+       "required key is missing"},
+      {"estimator", "estimator:\n  gnss: {glitches: [{start: 5, end: 6, offset: [1, 2]}]}\n",
+       "estimator.gnss.glitches[0].offset", "expected a list of 3 numbers, got 2 values"},
+      {"disturbance", "disturbance: {wind: 3}\n", "disturbance.wind", "expected a list of 3 numbers, got '3'"},
+      {"sensing", "sensing: true\n", "sensing", "expected a mapping with keys range, sigma"},
+      {"simulation", "simulation: {seed: abc}\n", "simulation.seed", "expected a number, got 'abc'"},
   };
   for (const auto& bad : cases) expect_single_issue(bad);
 }
@@ -634,8 +731,9 @@ TEST(ScenarioLoader, NonFiniteNumbersAreRejected) {
 TEST(ScenarioLoader, OutOfRangeValuesAreRejected) {
   const std::string obstacle = "obstacles:\n  - center: [9, 9, 9]\n";
   const std::vector<BadValueCase> cases = {
-      {"dt", "dt: 0\n", "dt", "must be > 0, got 0"},
-      {"dt", "dt: -0.05\n", "dt", "must be > 0, got -0.05"},
+      {"dt", "dt: 0\n", "dt", "must be in (0, 1000], got 0"},
+      {"dt", "dt: -0.05\n", "dt", "must be in (0, 1000], got -0.05"},
+      {"dt", "dt: 1000.5\n", "dt", "must be in (0, 1000], got 1000.5"},
       {"duration", "duration: 0\n", "duration", "must be > 0"},
       {"duration", "duration: 50001\n", "duration", "steps; at most 1000000 are allowed"},
       {"duration", "duration: 0.02\n", "duration", "shorter than one controller step"},
@@ -672,7 +770,8 @@ TEST(ScenarioLoader, OutOfRangeValuesAreRejected) {
       {"estimator", "estimator: {initial_std: {position: 0}}\n", "estimator.initial_std.position", "must be > 0"},
       {"estimator", "estimator: {initial_std: {velocity: -1}}\n", "estimator.initial_std.velocity", "must be > 0"},
       {"estimator", "estimator: {initial_std: {attitude: 0}}\n", "estimator.initial_std.attitude", "must be > 0"},
-      {"estimator", "estimator: {gnss: {rate: 0}}\n", "estimator.gnss.rate", "must be > 0"},
+      {"estimator", "estimator: {gnss: {rate: 0}}\n", "estimator.gnss.rate", "must be in (0, 1000000], got 0"},
+      {"estimator", "estimator: {gnss: {rate: 1.5e6}}\n", "estimator.gnss.rate", "must be in (0, 1000000]"},
       {"estimator", "estimator: {gnss: {sigma: 0}}\n", "estimator.gnss.sigma", "must be > 0"},
       {"estimator", "estimator: {gnss: {outages: [[3, 2]]}}\n", "estimator.gnss.outages[0][1]",
        "interval end 2 must be after its start 3"},
@@ -906,6 +1005,150 @@ TEST(ScenarioLoader, ControlBytesAndBinaryJunkAreRejected) {
   const auto issues = issues_of(junk);
   ASSERT_EQ(issues.size(), 1u);
   EXPECT_TRUE(contains(issues[0].message, "must be")) << issues[0].message;
+}
+
+
+// ---------------------------------------------------------------------------------------
+// Sizes of the run (scenario_limits): each in range, but not all together
+
+/// `count` spheres far from the base file's start and target (0.1 m radius, 1 m apart).
+std::string far_obstacles(int count) {
+  std::string out = "obstacles:\n";
+  for (int j = 0; j < count; ++j) out += "  - {center: [" + std::to_string(100 + j) + ", 100, 100], radius: 0.1}\n";
+  return out;
+}
+
+TEST(ScenarioLoader, ObstacleCountIsLimited) {
+  EXPECT_EQ(parse_scenario(base_with("obstacles", far_obstacles(scenario_limits::kMaxObstacles))).obstacles.size(),
+            1000u);
+  const auto issues = issues_of(base_with("obstacles", far_obstacles(scenario_limits::kMaxObstacles + 1)));
+  ASSERT_EQ(issues.size(), 1u) << all_messages(issues);
+  EXPECT_EQ(issues[0].to_string(), "t.yaml:11: obstacles: 1001 spheres; at most 1000 are allowed");
+}
+
+TEST(ScenarioLoader, HorizonTimesObstaclesIsLimitedForTheNmpc) {
+  // N M = 1000 x 100 = 100000 constraints per solve is the limit; 1000 x 101 is over it.
+  const std::string long_horizon = "controller:\n  type: nmpc\n  horizon: 1000\n";
+  std::string at_limit = base_with("controller", long_horizon) + far_obstacles(100);
+  EXPECT_EQ(parse_scenario(at_limit).obstacles.size(), 100u);
+
+  const auto issues = issues_of(base_with("controller", long_horizon) + far_obstacles(101));
+  ASSERT_EQ(issues.size(), 1u) << all_messages(issues);
+  EXPECT_EQ(issues[0].key_path, "obstacles");
+  EXPECT_EQ(issues[0].line, 12);
+  EXPECT_TRUE(contains(issues[0].message, "horizon x spheres = 1000 x 101 = 101000 obstacle constraints per solve; "
+                                          "at most 100000 are allowed"))
+      << issues[0].message;
+
+  // The linear MPC takes no obstacle constraints, so the product does not apply to it.
+  const Scenario linear = parse_scenario(kDoubleIntegratorBase +
+                                         "controller:\n  type: linear_mpc\n  horizon: 1000\n"
+                                         "  input_bounds: {min: [-1, -1, -1], max: [1, 1, 1]}\n" +
+                                         far_obstacles(101));
+  EXPECT_EQ(linear.obstacles.size(), 101u);
+}
+
+/// A thrust_attitude file with this timing and controller (lines 1-7), then `extra`.
+std::string timed(const std::string& dt, const std::string& duration, const std::string& controller,
+                  const std::string& extra = "") {
+  return "name: t\nmodel: thrust_attitude\ndt: " + dt + "\nduration: " + duration +
+         "\nstart: {position: [0, 0, 1]}\ntarget: {position: [5, 0, 1]}\ncontroller: " + controller + "\n" + extra;
+}
+
+TEST(ScenarioLoader, LoggedPositionsOfARunAreLimited) {
+  // K (M + N + 1) <= 5e7: 1e6 steps with N = 49 and no sphere is the limit exactly.
+  const Scenario at_limit = parse_scenario(timed("0.001", "1000", "{type: nmpc, horizon: 49}"));
+  EXPECT_EQ(at_limit.steps(), 1000000);
+  EXPECT_EQ(at_limit.controller.horizon, 49);
+
+  const auto issues = issues_of(timed("0.001", "1000", "{type: nmpc, horizon: 50}"));
+  ASSERT_EQ(issues.size(), 1u) << all_messages(issues);
+  EXPECT_EQ(issues[0].key_path, "duration");
+  EXPECT_EQ(issues[0].line, 4);
+  EXPECT_TRUE(contains(issues[0].message, "steps x (spheres + horizon + 1) = 1000000 x 51 = 51000000 positions to "
+                                          "log; at most 50000000"))
+      << issues[0].message;
+
+  // Spheres count as much as stages: N = 20 with 29 spheres is the limit, 30 is over.
+  EXPECT_EQ(parse_scenario(timed("0.001", "1000", "{type: nmpc}", far_obstacles(29))).obstacles.size(), 29u);
+  const auto spheres = issues_of(timed("0.001", "1000", "{type: nmpc}", far_obstacles(30)));
+  ASSERT_EQ(spheres.size(), 1u) << all_messages(spheres);
+  EXPECT_TRUE(contains(spheres[0].message, "= 1000000 x 51 = 51000000")) << spheres[0].message;
+}
+
+TEST(ScenarioLoader, StepLimitCountsStepsRoundedAsSpec5Does) {
+  // K = round(duration / dt): 1000.0004 s of 1 ms is 1e6 steps (allowed), 1000.0006 s is 1e6 + 1.
+  EXPECT_EQ(parse_scenario(timed("0.001", "1000.0004", "{type: nmpc, horizon: 10}")).steps(), 1000000);
+  const auto issues = issues_of(timed("0.001", "1000.0006", "{type: nmpc, horizon: 10}"));
+  ASSERT_EQ(issues.size(), 1u) << all_messages(issues);
+  EXPECT_EQ(issues[0].key_path, "duration");
+  EXPECT_TRUE(contains(issues[0].message, "steps; at most 1000000 are allowed")) << issues[0].message;
+
+  // A ratio that overflows a double is refused, not cast to int.
+  const auto overflow = issues_of(timed("1e-300", "1e300", "{type: nmpc}"));
+  ASSERT_EQ(overflow.size(), 1u) << all_messages(overflow);
+  EXPECT_TRUE(contains(overflow[0].message, "duration / dt = inf steps")) << overflow[0].message;
+}
+
+TEST(ScenarioLoader, DtAndGnssRateAtTheirUpperLimitsAreAccepted) {
+  // 1000 s x 1e6 Hz: the GNSS epoch index t * rate stays far inside a 64-bit integer.
+  const Scenario s = parse_scenario(timed("1000", "1000", "{type: nmpc}", "estimator: {type: ekf, gnss: {rate: 1e6}}\n"));
+  EXPECT_DOUBLE_EQ(s.dt, 1000.0);
+  EXPECT_EQ(s.steps(), 1);
+  EXPECT_DOUBLE_EQ(s.estimator.gnss.rate, 1e6);
+}
+
+TEST(ScenarioLoader, GnssIntervalListsAreLimited) {
+  const auto intervals = [](int count, const std::string& item) {
+    std::string out = "[";
+    for (int i = 0; i < count; ++i) out += (i ? ", " : "") + item;
+    return out + "]";
+  };
+  const std::string outage = "[1, 2]", glitch = "{start: 1, end: 2, offset: [1, 0, 0]}";
+  const Scenario at_limit = parse_scenario(
+      base_with("estimator", "estimator:\n  gnss:\n    outages: " + intervals(1000, outage) + "\n    glitches: " +
+                                 intervals(1000, glitch) + "\n"));
+  EXPECT_EQ(at_limit.estimator.gnss.outages.size(), 1000u);
+  EXPECT_EQ(at_limit.estimator.gnss.glitches.size(), 1000u);
+
+  const auto issues = issues_of(
+      base_with("estimator", "estimator:\n  gnss:\n    outages: " + intervals(1001, outage) + "\n    glitches: " +
+                                 intervals(1001, glitch) + "\n"));
+  ASSERT_EQ(issues.size(), 2u) << all_messages(issues);
+  EXPECT_EQ(issue_at(issues, "estimator.gnss.outages").message, "1001 intervals; at most 1000 are allowed");
+  EXPECT_EQ(issue_at(issues, "estimator.gnss.outages").line, 13);
+  EXPECT_EQ(issue_at(issues, "estimator.gnss.glitches").line, 14);
+}
+
+// ---------------------------------------------------------------------------------------
+// Hostile files on disk
+
+TEST_F(ScenarioLoaderFile, SparseFileOfFourGibibytesIsRefusedUnread) {
+  write("name: t\n");
+  std::filesystem::resize_file(path_, std::uintmax_t{4} << 30);  // a hole: no disk, no memory
+  const auto issues = issues_of_file(path_.string());
+  ASSERT_EQ(issues.size(), 1u);
+  EXPECT_TRUE(contains(issues[0].message, "larger than 1 MiB")) << issues[0].message;
+}
+
+TEST(ScenarioLoader, EndlessDeviceIsReadOnlyUpToTheLimit) {
+  const auto zero = issues_of_file("/dev/zero");
+  ASSERT_EQ(zero.size(), 1u);
+  EXPECT_TRUE(contains(zero[0].message, "larger than 1 MiB")) << zero[0].message;
+  const auto null = issues_of_file("/dev/null");
+  ASSERT_EQ(null.size(), 1u);
+  EXPECT_TRUE(contains(null[0].message, "the file is empty")) << null[0].message;
+}
+
+TEST_F(ScenarioLoaderFile, LongUnknownKeyIsShortenedInItsKeyPath) {
+  // An explicit key ('? ') is not held to yaml-cpp's 1024-character limit on simple keys.
+  const std::string key(100000, 'k');
+  write(base_with("", "") + "? " + key + "\n: 1\n");
+  const auto issues = issues_of_file(path_.string());
+  ASSERT_EQ(issues.size(), 1u);
+  EXPECT_EQ(issues[0].key_path, std::string(64, 'k') + "...");
+  EXPECT_EQ(issues[0].line, 11);
+  EXPECT_LT(issues[0].to_string().size(), 400u);
 }
 
 }  // namespace

@@ -1,6 +1,7 @@
 #pragma once
 // Scenario files (SPEC 2): parse and validate, reporting every problem at once.
 
+#include <cstddef>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -8,6 +9,44 @@
 #include "sidestep/io/scenario.hpp"
 
 namespace sidestep {
+
+/// What the loader accepts beyond the ranges of SPEC 2. A file is text before it is YAML and
+/// YAML before it is a scenario, so the limits come in the order they are checked; each one
+/// refused is an error (exit 2 from the CLI), never a crash, a hang or an exhausted memory.
+/// They sit far above any real scenario (the seed files: under 1.4 KiB, 4 levels, at most
+/// 115 values, 500 steps, N = 14, one sphere) and far below what would hurt a 2-core, 24 GiB
+/// machine.
+namespace scenario_limits {
+
+// Text (checked before any YAML is parsed).
+inline constexpr std::size_t kMaxFileBytes = std::size_t{1} << 20;  ///< 1 MiB; a larger file is refused unread
+// YAML structure (checked on yaml-cpp's event stream, before a tree is built). The depth
+// limit keeps yaml-cpp's recursive descent shallow (a flow of 100000 '[' would otherwise
+// recurse that deep); aliases ('*a') are refused outright, so an alias bomb
+// ("billion laughs") cannot expand.
+inline constexpr int kMaxNesting = 64;     ///< lists/mappings inside each other (a scenario needs 4)
+inline constexpr long kMaxValues = 100000; ///< scalars, lists and mappings in the file
+inline constexpr std::size_t kMaxIssues = 100;  ///< issues reported; one line then counts the rest
+
+// Sizes of the run. A run keeps in memory, per controller step, a ~240 B record, the true
+// centre of every sphere and the N + 1 predicted positions of the plan (24 B each), and writes
+// a CSV row of 27 + 3 M numbers; a solve handles N M obstacle constraints.
+inline constexpr long kMaxSteps = 1000000;  ///< K = round(duration / dt) (SPEC 2)
+inline constexpr int kMaxHorizon = 1000;    ///< N (SPEC 2)
+inline constexpr int kMaxObstacles = 1000;  ///< M, spheres in `obstacles`
+inline constexpr long kMaxObstacleConstraints = 100000;  ///< N M, constraints per solve
+/// K (M + N + 1), positions logged by a run: at most ~1.2 GB of log and ~1.5 GB of CSV.
+inline constexpr double kMaxLoggedPositions = 5e7;
+inline constexpr int kMaxSubsteps = 1000;             ///< simulation.substeps (truth RK4 steps per dt)
+inline constexpr int kMaxSolverIterations = 1000000;  ///< controller.solver.max_iterations
+inline constexpr int kMaxGnssIntervals = 1000;        ///< entries of gnss.outages, and of gnss.glitches
+
+// Magnitudes that keep time arithmetic exact enough and every cast in range
+// (t * rate as a 64-bit epoch index: at most 1e9 s * 1e6 Hz = 1e15).
+inline constexpr double kMaxDt = 1000.0;      ///< s, dt (the seeds use 0.05 and 0.2)
+inline constexpr double kMaxGnssRate = 1e6;   ///< Hz, estimator.gnss.rate
+
+}  // namespace scenario_limits
 
 /// One problem found in a scenario file.
 struct ScenarioIssue {
