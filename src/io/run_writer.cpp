@@ -56,7 +56,8 @@ std::string trajectory_csv(const Scenario& s, const RunLog& log) {
   }
   // Beyond SPEC 5's columns: the filter's consistency figures (empty without a filter; nis
   // empty in steps without a fix) and whether the fix was used.
-  out += ",nees,nis,gnss_accepted,known_obstacles,uncertainty_margin\n";
+  out += ",nees,nis,gnss_accepted,gnss_reset,wind_x,wind_y,wind_z,known_obstacles,"
+         "uncertainty_margin\n";
   out.reserve(out.size() + log.steps.size() * (260 + 60 * static_cast<std::size_t>(n_obstacles)));
 
   for (std::size_t k = 0; k < log.steps.size(); ++k) {
@@ -94,6 +95,13 @@ std::string trajectory_csv(const Scenario& s, const RunLog& log) {
     out.push_back(',');
     if (row.has_estimate && row.has_gnss) out.push_back(row.gnss_accepted ? '1' : '0');
     out.push_back(',');
+    if (row.has_estimate && row.has_gnss) out.push_back(row.gnss_reset ? '1' : '0');
+    if (row.has_estimate) {
+      append_numbers(out, row.wind_estimate);
+    } else {
+      append_empty(out, 3);
+    }
+    out.push_back(',');
     out += std::to_string(row.known_obstacles);
     out.push_back(',');
     append_number(out, row.uncertainty_margin);
@@ -124,7 +132,8 @@ std::string summary_json(const RunSummary& summary) {
                        {"nees_mean", summary.estimation->nees_mean},
                        {"nis_mean", summary.estimation->nis_mean},
                        {"gnss_fixes", summary.estimation->gnss_fixes},
-                       {"gnss_rejected", summary.estimation->gnss_rejected}};
+                       {"gnss_rejected", summary.estimation->gnss_rejected},
+                       {"filter_resets", summary.estimation->filter_resets}};
   } else {
     j["estimation"] = nullptr;
   }

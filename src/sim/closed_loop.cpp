@@ -83,6 +83,12 @@ RunResult run_closed_loop(const Scenario& s) {
     params.initial_std_position = s.estimator.initial_std_position;
     params.initial_std_velocity = s.estimator.initial_std_velocity;
     params.initial_std_attitude = s.estimator.initial_std_attitude;
+    // Innovation gate: chi-square, 3 dof, 99.9 %; a filter contradicted by every fix for 5 s
+    // (longer than any glitch it should ride out, shorter than PX4's 7 s) resets to GNSS.
+    params.nis_gate = 16.27;
+    params.reset_after = 5.0;
+    // Wind the model lacks is estimated as three extra states and fed to the controller.
+    params.estimate_wind = true;
     ekf.emplace(filter_model, params);
     // The filter starts from the true state perturbed by its own initial uncertainty, so that
     // its first covariance is honest.
@@ -138,6 +144,7 @@ RunResult run_closed_loop(const Scenario& s) {
         const EkfUpdateResult update = ekf->update_position(*fix);
         row.nis = update.nis;
         row.gnss_accepted = update.accepted;
+        row.gnss_reset = update.reset;
       }
       x_for_controller = ekf->state();
       row.has_estimate = true;
@@ -145,6 +152,8 @@ RunResult run_closed_loop(const Scenario& s) {
       row.est_velocity = x_for_controller.template segment<3>(3);
       row.est_position_std = ekf->position_std();
       row.nees = ekf->nees(x);
+      row.wind_estimate = ekf->wind_estimate();
+      controller->set_external_acceleration(ekf->wind_estimate());
     }
 
     std::span<const Sphere> known(s.obstacles);

@@ -94,6 +94,7 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
         squared_gnss_error += (row.gnss - row.position).squaredNorm();
         ++fixes;
         if (!row.gnss_accepted) ++est.gnss_rejected;
+        if (row.gnss_reset) ++est.filter_resets;
         if (std::isfinite(row.nis)) {
           nis_sum += row.nis;
           ++nis_count;

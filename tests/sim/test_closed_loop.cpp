@@ -81,7 +81,8 @@ INSTANTIATE_TEST_SUITE_P(Scenarios, ObstacleFlight,
                                            "sphere-across-path", "sphere-crossing-target",
                                            "head-on", "sphere-field", "moving-spheres",
                                            "fast-start", "sensed-field", "sensed-moving",
-                                           "sensed-two-spheres", "noisy-gnss", "gnss-outage"),
+                                           "sensed-two-spheres", "noisy-gnss", "gnss-outage",
+                                           "gnss-glitch", "windy"),
                          [](const auto& info) {
                            std::string name = info.param;
                            std::replace(name.begin(), name.end(), '-', '_');
@@ -152,6 +153,58 @@ TEST(ClosedLoop, DuringAGnssOutageTheEstimateStaysInsideItsThreeSigmaBound) {
   EXPECT_GT(std_at_end, 2.0 * std_before);
   EXPECT_TRUE(run.summary.reached);
   EXPECT_FALSE(run.summary.collision);
+}
+
+// GIVEN a 20 m GNSS glitch for 2 s as the drone comes round a sphere, WHEN the offset fixes
+// arrive, THEN the innovation gate rejects every one of them from the first, the estimate
+// never strays from the truth by more than 1 m, no reset happens, and fixes are used again
+// as soon as the glitch ends.
+TEST(ClosedLoop, AGnssGlitchIsRejectedFromItsFirstFixAndTheEstimateHolds) {
+  const Scenario s = load("gnss-glitch");
+  ASSERT_EQ(s.estimator.gnss.glitches.size(), 1u);
+  const GnssGlitch glitch = s.estimator.gnss.glitches.front();
+  ASSERT_GE(glitch.offset.norm(), 20.0);
+  const RunResult run = simulate(s);
+  int glitched = 0;
+  double worst_error = 0.0;
+  for (const StepRecord& row : run.log.steps) {
+    worst_error = std::max(worst_error, (row.est_position - row.position).norm());
+    if (!row.has_gnss) continue;
+    EXPECT_FALSE(row.gnss_reset) << "t = " << row.t;
+    if (row.t >= glitch.start && row.t < glitch.end) {
+      ++glitched;
+      EXPECT_FALSE(row.gnss_accepted) << "t = " << row.t;
+    } else if (row.t >= glitch.end && row.t < glitch.end + 2.0 * s.dt) {
+      EXPECT_TRUE(row.gnss_accepted) << "t = " << row.t;
+    }
+  }
+  EXPECT_EQ(glitched, static_cast<int>(std::lround((glitch.end - glitch.start) / s.dt)));
+  EXPECT_LE(worst_error, 1.0);
+  ASSERT_TRUE(run.summary.estimation.has_value());
+  EXPECT_EQ(run.summary.estimation->filter_resets, 0);
+  EXPECT_GE(run.summary.estimation->gnss_rejected, glitched);
+}
+
+// GIVEN a constant 0.8 m/s^2 wind the model lacks, THEN the filter's wind states find it and
+// the NMPC, predicting with it, settles within the 0.2 m tolerance instead of hanging off
+// the target (without the estimate the same flight ends 0.8 m downwind).
+TEST(ClosedLoop, WindIsEstimatedAndCompensatedSoTheTargetIsReached) {
+  const Scenario s = load("windy");
+  ASSERT_GE(s.disturbance.wind.norm(), 0.8);
+  const RunResult run = simulate(s);
+  EXPECT_TRUE(run.summary.reached);
+  EXPECT_LE(run.summary.final_position_error, s.target_tolerance);
+  const StepRecord& last = run.log.steps.back();
+  EXPECT_LT((last.wind_estimate - s.disturbance.wind).norm(), 0.15)
+      << "estimated " << last.wind_estimate.transpose();
+  // And it stays there: the mean error over the last 5 s is inside the tolerance.
+  double mean_error = 0.0;
+  const int last_k = static_cast<int>(run.log.steps.size());
+  const int window = static_cast<int>(5.0 / s.dt);
+  for (int k = last_k - window; k < last_k; ++k) {
+    mean_error += (run.log.steps[k].position - s.target_position).norm() / window;
+  }
+  EXPECT_LT(mean_error, s.target_tolerance);
 }
 
 TEST(ClosedLoop, NonlinearFreeReachesItsTargetAndStaysThere) {

@@ -58,6 +58,14 @@ class DiscreteModel {
   }
 
   const Model& model() const { return model_; }
+  /// Replaces the continuous model's parameters (e.g. a new external-acceleration estimate),
+  /// keeping the integrator and ts. Allocation-free; the exact discretisation is recomputed.
+  void set_model(const Model& model) {
+    model_ = model;
+    if constexpr (Model::kHasExactDiscretization) {
+      if (integrator_ == Integrator::Exact) model_.exact_discretization(ts_, exact_a_, exact_b_);
+    }
+  }
   Integrator integrator() const { return integrator_; }
   double sample_time() const { return ts_; }
 

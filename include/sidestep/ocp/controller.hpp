@@ -35,6 +35,11 @@ class Controller {
 
   /// Forget any warm start (e.g. after an estimator reset).
   virtual void reset() = 0;
+
+  /// A known acceleration the prediction model should add (m/s^2), e.g. the filter's wind
+  /// estimate; zero by default. Controllers whose model cannot take one ignore it.
+  /// Allocation-free, never throws.
+  virtual void set_external_acceleration(const Eigen::Vector3d& /*acceleration*/) {}
 };
 
 }  // namespace sidestep

@@ -117,6 +117,18 @@ class Nmpc final : public Controller<Model> {
     return command;
   }
 
+  /// The prediction model adds this acceleration (m/s^2) from the next step on, and the
+  /// input reference becomes the hover input that cancels it. Only models with
+  /// `params.external_acceleration` take it; non-finite values are ignored.
+  void set_external_acceleration(const Eigen::Vector3d& acceleration) override {
+    if constexpr (requires(Model m) { m.params.external_acceleration; }) {
+      if (!acceleration.allFinite()) return;
+      Model model = problem_.model().model();
+      model.params.external_acceleration = acceleration;
+      problem_.set_model(model);
+    }
+  }
+
   /// Cold start: hover inputs, zero multipliers, initial penalty.
   void reset() override {
     for (int k = 0; k < params_.horizon; ++k) inputs_.template segment<kNu>(kNu * k) = hover_;

@@ -58,9 +58,10 @@ inline void thrust_attitude_euler_step(const ThrustAttitudeParams& prm, double t
   const double cphi = std::cos(phi), sphi = std::sin(phi);
   const double cth = std::cos(theta), sth = std::sin(theta);
   next.head<3>() = x.head<3>() + ts * x.segment<3>(3);
-  next(3) = x(3) + ts * (cphi * sth * thrust - prm.drag_x * x(3));
-  next(4) = x(4) + ts * (-sphi * thrust - prm.drag_y * x(4));
-  next(5) = x(5) + ts * (cphi * cth * thrust - prm.drag_z * x(5) - prm.gravity);
+  const Eigen::Vector3d& d = prm.external_acceleration;
+  next(3) = x(3) + ts * (cphi * sth * thrust - prm.drag_x * x(3) + d(0));
+  next(4) = x(4) + ts * (-sphi * thrust - prm.drag_y * x(4) + d(1));
+  next(5) = x(5) + ts * (cphi * cth * thrust - prm.drag_z * x(5) - prm.gravity + d(2));
   next(6) = phi + ts * (prm.gain_roll * u(1) - phi) / prm.tau_roll;
   next(7) = theta + ts * (prm.gain_pitch * u(2) - theta) / prm.tau_pitch;
   a(3, 6) = -ts * sphi * sth * thrust;
@@ -173,6 +174,7 @@ class NmpcProblem {
         }
       }
     }
+    update_input_scaling();
   }
 
   // ---- sizes and bounds (AlmProblem) ----
@@ -211,6 +213,15 @@ class NmpcProblem {
     std::copy(targets.begin(), targets.end(), references_.begin());
   }
   const Eigen::Vector3d& reference(int stage) const { return references_[stage]; }
+
+  /// Replaces the prediction model's parameters (e.g. its external acceleration, the wind
+  /// estimate) keeping N, ts and the integrator; u_ref becomes the new model's hover input.
+  /// The constant Jacobian entries do not depend on an external acceleration, so they stay.
+  void set_model(const Model& model) {
+    model_.set_model(model);
+    input_reference_ = model.hover_input();
+    update_input_scaling();
+  }
 
   /// u_ref of the input cost (defaults to the model's hover input).
   void set_input_reference(const Input& u_ref) { input_reference_ = u_ref; }
@@ -274,6 +285,24 @@ class NmpcProblem {
     }
   }
 
+  // ---- preconditioning (the ALM hands it to PANOC) ----
+
+  /// The diagonal scaling s of z for PANOC (solver/panoc.hpp "Variable scaling"): per input
+  /// channel i, s_i = 1 / sqrt(H_ii), H the Gauss-Newton Hessian of f at hover (x = 0 at
+  /// level attitude, u = u_ref) for the input of stage 0, normalised to max_i s_i = 1 and
+  /// repeated over the stages. For the thrust-attitude model this weighs the attitude
+  /// references (rad, which reach the acceleration through g and the attitude loop) against
+  /// the thrust (m/s^2): about 0.2 for the seed's weights. Writes s (n) and returns true, or
+  /// returns false (s untouched) when the channels need no scaling (all within 1%, e.g. the
+  /// double integrator's three accelerations) or some channel does not enter the cost.
+  bool variable_scaling(VectorRef s) const {
+    if (!use_input_scaling_) return false;
+    for (int k = 0; k < horizon_; ++k) s.template segment<kNu>(kNu * k) = input_scaling_;
+    return true;
+  }
+  /// The per-channel scaling of variable_scaling() (ones when it returns false).
+  const Input& input_scaling() const { return input_scaling_; }
+
   /// x_0..x_N (N + 1 states) of the last evaluation, for logging and the warm start.
   std::span<const State> predicted_states() const { return states_; }
 
@@ -295,6 +324,40 @@ class NmpcProblem {
 
  private:
   static Input input(ConstVectorRef z, int k) { return z.template segment<kNu>(kNu * k); }
+
+  /// Computes input_scaling_ (see variable_scaling): the diagonal of the Gauss-Newton
+  /// Hessian 2 (r I + sum_k J_k' W_k J_k) for u_0, J_k = d(p_k, v_k) / du_0 propagated along
+  /// the hover rollout. Fixed-size arithmetic only: allocation-free (set_model calls it).
+  void update_input_scaling() {
+    State x = State::Zero();
+    const Input u = input_reference_;
+    State next;
+    StateMatrix a;
+    InputMatrix b;
+    model_.step_with_jacobians(x, u, next, a, b);
+    Eigen::Matrix<double, kNx, kNu> sensitivity = b;  // d x_1 / d u_0
+    Input diagonal = Input::Constant(2.0 * weights_.input);
+    for (int k = 1; k <= horizon_; ++k) {
+      const bool terminal = k == horizon_;
+      const double wp = terminal ? weights_.terminal_position : weights_.position;
+      const double wv = terminal ? weights_.terminal_velocity : weights_.velocity;
+      diagonal += 2.0 * (wp * sensitivity.template topRows<3>().colwise().squaredNorm() +
+                         wv * sensitivity.template middleRows<3>(3).colwise().squaredNorm())
+                            .transpose();
+      if (terminal) break;
+      x = next;
+      model_.step_with_jacobians(x, u, next, a, b);
+      sensitivity = a * sensitivity;
+    }
+    input_scaling_.setOnes();
+    use_input_scaling_ = false;
+    if (!(diagonal.array() > 0.0).all() || !diagonal.allFinite()) return;
+    const Input inverse_sqrt = diagonal.cwiseSqrt().cwiseInverse();
+    const Input scaling = inverse_sqrt / inverse_sqrt.maxCoeff();
+    if (scaling.minCoeff() > 0.99) return;
+    input_scaling_ = scaling;
+    use_input_scaling_ = true;
+  }
 
   /// l_k (k < N) or Phi (k == N) at the stored state x_k; u enters only through l_k.
   double state_cost(int k, double position_weight, double velocity_weight) const {
@@ -417,6 +480,8 @@ class NmpcProblem {
   int sphere_capacity_;
   int num_spheres_ = 0;  // M, active spheres of this solve
   Input input_reference_;
+  Input input_scaling_ = Input::Ones();  // s per input channel (variable_scaling)
+  bool use_input_scaling_ = false;
   Eigen::VectorXd lower_;  // n = nu N
   Eigen::VectorXd upper_;  // n
   std::vector<Eigen::Vector3d> references_;        // N + 1: p*_k (m)

@@ -27,6 +27,8 @@ struct StepRecord {
   /// meaningful when has_gnss.
   double nis = 0.0;
   bool gnss_accepted = false;  ///< the filter used this step's fix (has_gnss only)
+  bool gnss_reset = false;     ///< the filter reset its position to this step's fix
+  Eigen::Vector3d wind_estimate{Eigen::Vector3d::Zero()};  ///< the filter's wind (m/s^2)
   Eigen::Vector3d u{Eigen::Vector3d::Zero()};  ///< applied from t to t + dt
   double solve_ms = 0.0;                       ///< wall time of the controller call (ms)
   SolverStatus status = SolverStatus::Converged;
@@ -59,6 +61,7 @@ struct EstimationSummary {
   double nis_mean = 0.0;       ///< over the steps with a fix (3 for a consistent filter)
   int gnss_fixes = 0;          ///< fixes that arrived
   int gnss_rejected = 0;       ///< fixes the filter's innovation gate rejected
+  int filter_resets = 0;       ///< position resets after a long rejection
 };
 
 /// The figures of SPEC 5 summary.json.
