@@ -89,6 +89,9 @@ RunResult run_closed_loop(const Scenario& s) {
     params.reset_after = 5.0;
     // Wind the model lacks is estimated as three extra states and fed to the controller.
     params.estimate_wind = true;
+    // The truth's attitude loop is exactly the model's: a small random walk only keeps P
+    // well-conditioned (0.01 made the filter markedly underconfident, NEES 4.5 of 8).
+    params.attitude_process_noise = 0.001;
     ekf.emplace(filter_model, params);
     // The filter starts from the true state perturbed by its own initial uncertainty, so that
     // its first covariance is honest.

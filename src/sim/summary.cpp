@@ -95,7 +95,7 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
         ++fixes;
         if (!row.gnss_accepted) ++est.gnss_rejected;
         if (row.gnss_reset) ++est.filter_resets;
-        if (std::isfinite(row.nis)) {
+        if (row.gnss_accepted && std::isfinite(row.nis)) {
           nis_sum += row.nis;
           ++nis_count;
         }

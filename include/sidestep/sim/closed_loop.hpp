@@ -58,7 +58,7 @@ struct EstimationSummary {
   double position_rmse = 0.0;  ///< m, estimate vs truth over all steps
   double gnss_rmse = 0.0;      ///< m, fixes vs truth (3D error per fix)
   double nees_mean = 0.0;      ///< over all steps
-  double nis_mean = 0.0;       ///< over the steps with a fix (3 for a consistent filter)
+  double nis_mean = 0.0;       ///< over the accepted fixes (3 for a consistent filter)
   int gnss_fixes = 0;          ///< fixes that arrived
   int gnss_rejected = 0;       ///< fixes the filter's innovation gate rejected
   int filter_resets = 0;       ///< position resets after a long rejection
