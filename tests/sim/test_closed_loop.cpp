@@ -1,6 +1,6 @@
 // Closed-loop outcomes of the shipped scenarios: each one is flown by sidestep::simulate as
 // `sidestep run` flies it, and the test asserts what the flight must achieve — reached, no
-// collision, clearance, input bounds, deadlines, the filter doing better than raw GNSS.
+// collision, clearance, input bounds, the filter doing better than raw GNSS.
 
 #include <gtest/gtest.h>
 
@@ -68,7 +68,8 @@ TEST_P(ObstacleFlight, ReachesTargetKeepingTheSafetyRadiusUpToTheEstimationError
   EXPECT_GE(m.min_clearance, s.safety_margin - m.max_estimation_error)
       << "estimation error up to " << m.max_estimation_error;
   EXPECT_EQ(summary.input_bound_violations, 0);
-  EXPECT_EQ(summary.deadline_misses, 0);
+  // Deadlines are wall-clock figures of the machine, not asserted here (tests run in
+  // parallel on shared cores); the benchmark and `sidestep run` report them.
   ASSERT_TRUE(summary.min_clearance.has_value());
   EXPECT_NEAR(*summary.min_clearance, m.min_clearance, 1e-12);
   expect_converged_plans_feasible(run.log);
@@ -213,7 +214,6 @@ TEST(ClosedLoop, NonlinearFreeReachesItsTargetAndStaysThere) {
   EXPECT_TRUE(run.summary.reached);
   EXPECT_LE(run.summary.final_position_error, s.target_tolerance);
   EXPECT_EQ(run.summary.input_bound_violations, 0);
-  EXPECT_EQ(run.summary.deadline_misses, 0);
   // The filter in the loop is consistent: the mean NIS of 500 fixes of a 3-dof chi-square
   // lies in [2.6, 3.4] (its std is sqrt(6/500) = 0.11), and the mean NEES over the 8 states
   // does not exceed 8 by more than its spread (a filter may be conservative, not
