@@ -1,0 +1,77 @@
+// Planner time for 1, 10 and 50 spheres (issue 5): a fresh plan (graph search + smoothing)
+// and a replan from a slightly moved start (the hysteresis path: search + repaired route).
+// Fields are random but seeded; every sphere is placed so that the start-target line is
+// blocked by at least the first one.
+
+#include <benchmark/benchmark.h>
+
+#include <random>
+#include <vector>
+
+#include "sidestep/guidance/route_planner.hpp"
+
+namespace {
+
+using sidestep::RoutePlanner;
+using sidestep::RoutePlannerParams;
+using sidestep::Sphere;
+using Eigen::Vector3d;
+
+std::vector<Sphere> field(int count) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  std::vector<Sphere> spheres = {Sphere{Vector3d(15, 0.2, -0.1), Vector3d::Zero(), 2.0}};
+  while (static_cast<int>(spheres.size()) < count) {
+    const Sphere s{Vector3d(3 + 24 * unit(rng), -6 + 12 * unit(rng), -6 + 12 * unit(rng)),
+                   Vector3d::Zero(), 0.5 + 1.0 * unit(rng)};
+    // Keep start and target clear.
+    if (s.clearance(Vector3d::Zero(), 0) > 1.5 && s.clearance(Vector3d(30, 0, 0), 0) > 1.5)
+      spheres.push_back(s);
+  }
+  return spheres;
+}
+
+void BM_RoutePlannerFreshPlan(benchmark::State& state) {
+  const auto spheres = field(static_cast<int>(state.range(0)));
+  RoutePlanner planner(RoutePlannerParams{.inflation = 0.7, .max_spheres = 64});
+  const Vector3d start(0, 0, 0), target(30, 0, 0);
+  for (auto _ : state) {
+    planner.reset();
+    benchmark::DoNotOptimize(planner.plan(start, target, spheres, 0.0).length);
+  }
+  state.counters["expansions"] = planner.stats().expansions;
+  state.counters["edge_checks"] = planner.stats().edge_checks;
+  state.counters["length_m"] = planner.route().length;
+}
+
+void BM_RoutePlannerReplan(benchmark::State& state) {
+  const auto spheres = field(static_cast<int>(state.range(0)));
+  RoutePlanner planner(RoutePlannerParams{.inflation = 0.7, .max_spheres = 64});
+  const Vector3d target(30, 0, 0);
+  planner.plan(Vector3d::Zero(), target, spheres, 0.0);
+  int i = 0;
+  for (auto _ : state) {
+    const Vector3d start(0.01 * (i % 7), 0.01 * (i % 3), 0.0);
+    ++i;
+    benchmark::DoNotOptimize(planner.plan(start, target, spheres, 0.0).length);
+  }
+  state.counters["expansions"] = planner.stats().expansions;
+}
+
+void BM_RoutePlannerReference(benchmark::State& state) {
+  const auto spheres = field(10);
+  RoutePlanner planner(RoutePlannerParams{.inflation = 0.7, .max_spheres = 64});
+  planner.plan(Vector3d::Zero(), Vector3d(30, 0, 0), spheres, 0.0);
+  std::vector<Vector3d> refs(21);
+  for (auto _ : state) {
+    planner.reference(Vector3d(1.0, 0.1, 0.0), 2.0, 0.05, refs);
+    benchmark::DoNotOptimize(refs.data());
+  }
+}
+
+}  // namespace
+
+BENCHMARK(BM_RoutePlannerFreshPlan)->Arg(1)->Arg(10)->Arg(50)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_RoutePlannerReplan)->Arg(1)->Arg(10)->Arg(50)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_RoutePlannerReference)->Unit(benchmark::kMicrosecond);
+BENCHMARK_MAIN();

@@ -1,0 +1,176 @@
+#pragma once
+// Guidance (issue 5): a shortest collision-free route from the drone to the target around
+// the inflated spheres, and a carrot sampler that turns it into the NMPC's per-stage
+// position references. The NMPC's 1 s horizon only sees the obstacle in front of it; the
+// route tells it which way round to go and keeps it from stalling in front of a sphere
+// centred on the start-target line.
+//
+// Method, and why:
+//  * One sphere: the exact shortest path lies in the plane through start, target and centre
+//    (tangent - great-circle arc - tangent). Several spheres have no closed form, and a fine
+//    3-D lattice costs O(volume / h^3) with a metrication error of several per cent unless
+//    its neighbourhood is large. A visibility graph over sample points on the spheres is exact
+//    up to the sampling and its size depends only on the number of spheres, so it is used:
+//  1. Nodes: start, target and `samples_per_sphere` points of a Fibonacci lattice on each
+//     inflated sphere, lifted by a factor 1 + delta (delta from the lattice spacing, fixed at
+//     setup) so chords between neighbouring points clear the sphere. Points inside another
+//     sphere are dropped.
+//  2. Search: A* on the complete graph with lazy edge checks (an edge is tested against all
+//     spheres only when its end node is popped; if it is blocked, the node takes its best
+//     closed parent with a free edge and is re-queued: Lazy Theta*/LWA*). Heuristic: the
+//     straight distance to the target (consistent). A plan tests O(expanded nodes) edges
+//     instead of O(V^2).
+//  3. Smoothing: string pulling (keep the farthest visible vertex), then each vertex is
+//     subdivided and "tightened" (moved along the descent direction of the length, sliding
+//     along the sphere it touches, while both of its segments stay free), then string pulling
+//     again. Every accepted move keeps every segment outside every inflated sphere (exact
+//     segment-sphere distance), so the result is collision-free by construction, and it tends
+//     to the taut string of its homotopy: within ~1 % of tangent-arc-tangent on one sphere.
+//  * Moving spheres are planned as the ball that covers their sweep over
+//    [t, t + lookahead]: centre c(t + lookahead / 2), radius r + inflation +
+//    |w| lookahead / 2. Conservative, and exact for static spheres.
+//  * A sphere that contains the start or the target (a drone pushed into the margin) is shrunk
+//    for planning to just exclude that point, so a route still exists; the NMPC's hard
+//    constraint pushes the drone out.
+//  * Hysteresis: each plan also repairs the previous route (current start, then the farthest
+//    previous waypoint visible from it, the rest unchanged) and re-tightens it. The new search
+//    result replaces it only if shorter by more than `switch_fraction`, or if the old route is
+//    blocked, or the target moved. Two mirror-image routes around a centred sphere differ in
+//    length by far less than that, so perturbed starts never flip the side.
+//
+// Memory: everything is sized in the constructor from max_spheres and samples_per_sphere;
+// plan() and reference() allocate nothing and never throw.
+
+#include <Eigen/Core>
+
+#include <array>
+#include <span>
+#include <vector>
+
+#include "sidestep/model/sphere.hpp"
+
+namespace sidestep {
+
+struct RoutePlannerParams {
+  /// Added to every radius (m), >= 0. Use at least the NMPC's safety radius r_s plus a buffer,
+  /// so the reference stays off the controller's constraint.
+  double inflation = 0.8;
+  int max_spheres = 64;           ///< spheres a plan takes (the first ones passed), >= 0
+  int samples_per_sphere = 48;    ///< graph nodes per sphere, >= 12 (resolution)
+  double lookahead = 1.0;         ///< (s) >= 0; a moving sphere covers its sweep over this time
+  double switch_fraction = 0.1;   ///< a new route must be this much shorter to replace the kept one, [0, 1)
+  double target_tolerance = 1e-3; ///< (m) > 0; a target that moves more drops the kept route
+  int smoothing_sweeps = 40;      ///< tightening sweeps per subdivision round, >= 0
+};
+
+enum class RouteStatus {
+  Direct,   ///< the straight segment is free
+  Planned,  ///< a new route from the graph search
+  Kept,     ///< the previous route, repaired and re-tightened (hysteresis)
+  NoPath    ///< the target cannot be reached (enclosed); the route is the straight segment
+};
+
+/// A polyline of fixed capacity: points[0] is the start, points[size - 1] the target.
+struct Route {
+  static constexpr int kCapacity = 64;
+  std::array<Eigen::Vector3d, kCapacity> points{};  ///< waypoints (m), first `size` used
+  int size = 0;
+  double length = 0.0;  ///< sum of segment lengths (m)
+
+  std::span<const Eigen::Vector3d> waypoints() const {
+    return {points.data(), static_cast<std::size_t>(size)};
+  }
+};
+
+struct RoutePlannerStats {
+  RouteStatus status = RouteStatus::NoPath;
+  int expansions = 0;       ///< A* nodes closed
+  int edge_checks = 0;      ///< segment-vs-all-spheres tests in the search
+  double search_length = 0; ///< length of the raw graph path (m), 0 if not searched
+};
+
+/// Distance (m) from point c to the segment [a, b].
+double segment_point_distance(const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                              const Eigen::Vector3d& c);
+
+class RoutePlanner {
+ public:
+  /// Sizes every workspace; throws std::invalid_argument on a bad parameter.
+  explicit RoutePlanner(const RoutePlannerParams& params = {});
+
+  /// Plans from `start` to `target` around `spheres` as seen at time t (s) (see the header for
+  /// moving spheres and the hysteresis). Allocation-free; never throws. Non-finite input gives
+  /// NoPath and the straight segment.
+  const Route& plan(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
+                    std::span<const Sphere> spheres, double t);
+
+  /// Forgets the previous route (no hysteresis on the next plan).
+  void reset() { has_route_ = false; }
+
+  const Route& route() const { return route_; }
+  const RoutePlannerStats& stats() const { return stats_; }
+  const RoutePlannerParams& params() const { return params_; }
+
+  /// Arc length (m) along the route of the point of the route closest to `position`.
+  double progress(const Eigen::Vector3d& position) const;
+
+  /// Point of the route at arc length s (m), clamped to [0, length].
+  Eigen::Vector3d point_at(double s) const;
+
+  /// Carrot sampler: out[k] = point_at(progress(position) + k * speed * sample_time), for the
+  /// NMPC's stage references k = 0..N (out.size() = N + 1). Points past the target are the
+  /// target. Before any plan, every point is `position`. Allocation-free.
+  void reference(const Eigen::Vector3d& position, double speed, double sample_time,
+                 std::span<Eigen::Vector3d> out) const;
+
+ private:
+  struct Ball {
+    Eigen::Vector3d center;
+    double radius;
+  };
+
+  bool segment_free(const Eigen::Vector3d& a, const Eigen::Vector3d& b) const;
+  int blocking_ball(const Eigen::Vector3d& a, const Eigen::Vector3d& b) const;
+  bool search(const Eigen::Vector3d& start, const Eigen::Vector3d& target);
+  // Polyline in `buffer` (n points): string pulling in place, returns the new count.
+  int string_pull(Eigen::Vector3d* buffer, int n) const;
+  int subdivide(Eigen::Vector3d* buffer, int n, int capacity) const;
+  void tighten(Eigen::Vector3d* buffer, int n);
+  // Shortcut + subdivide + tighten + shortcut; writes the result into `out`.
+  void smooth(Eigen::Vector3d* buffer, int n, Route& out);
+  void heap_push_or_decrease(int node);
+  int heap_pop();
+  void heap_sift_up(int index);
+  void heap_sift_down(int index);
+
+  RoutePlannerParams params_;
+  double lift_ = 1.0;  // sample radius / sphere radius
+  int num_balls_ = 0;
+  std::vector<Ball> balls_;                     // max_spheres
+  std::vector<Eigen::Vector3d> unit_samples_;   // samples_per_sphere
+  // Graph workspace, V = 2 + max_spheres * samples_per_sphere (0 start, 1 target).
+  std::vector<Eigen::Vector3d> node_position_;  // V
+  std::vector<double> cost_;                    // V, g (m)
+  std::vector<double> heuristic_;               // V, h (m)
+  std::vector<int> parent_;                     // V
+  std::vector<char> state_;                     // V: 0 open/unseen, 1 closed, 2 invalid
+  std::vector<char> verified_;                  // V: edge parent->node known free
+  std::vector<int> heap_;                       // V
+  std::vector<int> heap_index_;                 // V, -1 when not in the heap
+  std::vector<int> closed_list_;                // V
+  std::vector<std::pair<double, int>> repair_;  // V
+  int num_nodes_ = 0;
+  int heap_size_ = 0;
+  int num_closed_ = 0;
+  std::vector<Eigen::Vector3d> path_buffer_;    // V + capacity, polyline scratch
+  std::array<double, Route::kCapacity> step_{}; // tightening step per vertex (m)
+
+  Route route_;
+  Route candidate_;
+  Route kept_;
+  bool has_route_ = false;
+  Eigen::Vector3d last_target_{Eigen::Vector3d::Zero()};
+  RoutePlannerStats stats_;
+};
+
+}  // namespace sidestep

@@ -1,0 +1,320 @@
+// The route planner against the analytic shortest path around one sphere
+// (tangent - great-circle arc - tangent), an exact collision check of every segment, a
+// brute-force lattice search, and its hysteresis.
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <queue>
+#include <random>
+#include <stdexcept>
+#include <vector>
+
+#include "sidestep/guidance/route_planner.hpp"
+
+namespace sidestep {
+namespace {
+
+using Eigen::Vector3d;
+
+// Shortest path from s to g outside the ball (c, radius): the straight segment if it is free,
+// else tangent - arc - tangent in the plane through s, g and c.
+double analytic_length(const Vector3d& s, const Vector3d& g, const Vector3d& c, double radius) {
+  if (segment_point_distance(s, g, c) >= radius) return (g - s).norm();
+  const double ds = (s - c).norm();
+  const double dg = (g - c).norm();
+  const double angle = std::acos(std::clamp((s - c).dot(g - c) / (ds * dg), -1.0, 1.0));
+  const double arc = angle - std::acos(radius / ds) - std::acos(radius / dg);
+  return std::sqrt(ds * ds - radius * radius) + std::sqrt(dg * dg - radius * radius) +
+         radius * std::max(arc, 0.0);
+}
+
+// Smallest clearance (m) of the route from each sphere inflated by `inflation`, at time t.
+double route_clearance(const Route& route, const std::vector<Sphere>& spheres, double inflation,
+                       double t) {
+  double clearance = INFINITY;
+  for (int i = 0; i + 1 < route.size; ++i)
+    for (const Sphere& sphere : spheres)
+      clearance = std::min(clearance, segment_point_distance(route.points[i], route.points[i + 1],
+                                                             sphere.center_at(t)) -
+                                          (sphere.radius + inflation));
+  return clearance;
+}
+
+double polyline_length(const Route& route) {
+  double length = 0.0;
+  for (int i = 0; i + 1 < route.size; ++i) length += (route.points[i + 1] - route.points[i]).norm();
+  return length;
+}
+
+// Unit vector of the route's largest deviation from the line start-target: which side it takes.
+Vector3d side_of(const Route& route, const Vector3d& s, const Vector3d& g) {
+  const Vector3d axis = (g - s).normalized();
+  Vector3d best = Vector3d::Zero();
+  for (int i = 0; i < route.size; ++i) {
+    Vector3d offset = route.points[i] - s;
+    offset -= offset.dot(axis) * axis;
+    if (offset.norm() > best.norm()) best = offset;
+  }
+  return best.normalized();
+}
+
+// Dijkstra on a cubic lattice of spacing h with every primitive step in [-3, 3]^3 (metrication
+// error well under 2 %), each edge checked exactly against the inflated spheres.
+double lattice_length(const Vector3d& s, const Vector3d& g, const std::vector<Sphere>& spheres,
+                      double inflation, const Vector3d& lo, const Vector3d& hi, double h) {
+  const Eigen::Vector3i dims = ((hi - lo) / h).array().round().cast<int>() + 1;
+  const auto index_of = [&](const Eigen::Vector3i& q) { return (q.z() * dims.y() + q.y()) * dims.x() + q.x(); };
+  const auto point_of = [&](const Eigen::Vector3i& q) { return Vector3d(lo + h * q.cast<double>()); };
+  const auto cell_of = [&](const Vector3d& p) { return Eigen::Vector3i(((p - lo) / h).array().round().cast<int>()); };
+  std::vector<Eigen::Vector3i> steps;
+  for (int x = -3; x <= 3; ++x)
+    for (int y = -3; y <= 3; ++y)
+      for (int z = -3; z <= 3; ++z)
+        if (std::gcd(std::gcd(std::abs(x), std::abs(y)), std::abs(z)) == 1) steps.emplace_back(x, y, z);
+  const auto free = [&](const Vector3d& a, const Vector3d& b) {
+    for (const Sphere& sphere : spheres)
+      if (segment_point_distance(a, b, sphere.center) < sphere.radius + inflation) return false;
+    return true;
+  };
+  const int total = dims.prod();
+  std::vector<double> dist(total, INFINITY);
+  using Item = std::pair<double, int>;
+  std::priority_queue<Item, std::vector<Item>, std::greater<>> queue;
+  const int source = index_of(cell_of(s));
+  const int sink = index_of(cell_of(g));
+  dist[source] = 0.0;
+  queue.emplace(0.0, source);
+  while (!queue.empty()) {
+    const auto [d, v] = queue.top();
+    queue.pop();
+    if (d > dist[v]) continue;
+    if (v == sink) return d;
+    const Eigen::Vector3i q(v % dims.x(), (v / dims.x()) % dims.y(), v / (dims.x() * dims.y()));
+    const Vector3d p = point_of(q);
+    for (const Eigen::Vector3i& step : steps) {
+      const Eigen::Vector3i r = q + step;
+      if ((r.array() < 0).any() || (r.array() >= dims.array()).any()) continue;
+      const int w = index_of(r);
+      const double candidate = d + h * step.cast<double>().norm();
+      if (candidate >= dist[w]) continue;
+      if (!free(p, point_of(r))) continue;
+      dist[w] = candidate;
+      queue.emplace(candidate, w);
+    }
+  }
+  return INFINITY;
+}
+
+TEST(RoutePlanner, StraightSegmentWhenNothingBlocksIt) {
+  RoutePlanner planner(RoutePlannerParams{.inflation = 0.5, .max_spheres = 4});
+  const Vector3d s(0, 0, 0), g(10, 0, 0);
+  // Surface 2.0 m from the line: clear with a 0.5 m inflation.
+  const std::vector<Sphere> spheres = {Sphere{Vector3d(5, 3, 0), Vector3d::Zero(), 1.0}};
+  const Route& route = planner.plan(s, g, spheres, 0.0);
+  EXPECT_EQ(planner.stats().status, RouteStatus::Direct);
+  ASSERT_EQ(route.size, 2);
+  EXPECT_EQ(route.points[0], s);
+  EXPECT_EQ(route.points[1], g);
+  EXPECT_DOUBLE_EQ(route.length, 10.0);
+}
+
+TEST(RoutePlanner, SingleSphereIsWithinOnePercentOfTangentArcTangent) {
+  struct Case {
+    Vector3d s, g, c;
+    double r;
+  };
+  const std::vector<Case> cases = {
+      {Vector3d(0, 0, 0), Vector3d(12, 0, 0), Vector3d(6, 0, 0), 2.0},         // centred
+      {Vector3d(0, -2, 1), Vector3d(2, 10, 5), Vector3d(1.2, 8, 3.5), 2.0},     // near-centred, 3-D
+      {Vector3d(0, 0, 0), Vector3d(10, 0, 0), Vector3d(4, 0.8, -0.5), 1.5},    // off-centre
+      {Vector3d(0, 0, 0), Vector3d(10, 2, -1), Vector3d(1.8, 0.45, -0.1), 1.0}, // start close
+      {Vector3d(-3, 4, 2), Vector3d(6, -5, -1), Vector3d(1, 0, 0.5), 3.0},     // oblique, large
+      {Vector3d(0, 0, 0), Vector3d(3, 0, 0), Vector3d(1.5, 0, 0), 0.9},        // wraps far round
+  };
+  const double inflation = 0.5;
+  for (const Case& c : cases) {
+    RoutePlanner planner(RoutePlannerParams{.inflation = inflation, .max_spheres = 2});
+    const std::vector<Sphere> spheres = {Sphere{c.c, Vector3d::Zero(), c.r}};
+    const Route& route = planner.plan(c.s, c.g, spheres, 0.0);
+    const double exact = analytic_length(c.s, c.g, c.c, c.r + inflation);
+    EXPECT_EQ(planner.stats().status, RouteStatus::Planned);
+    EXPECT_EQ(route.points[0], c.s);
+    EXPECT_EQ(route.points[route.size - 1], c.g);
+    EXPECT_NEAR(route.length, polyline_length(route), 1e-9);
+    EXPECT_GE(route_clearance(route, spheres, inflation, 0.0), -1e-9);
+    // Any free path is at least the geodesic; the planner is within 1 % of it.
+    EXPECT_GE(route.length, exact - 1e-9);
+    EXPECT_LE(route.length, 1.01 * exact) << "exact " << exact;
+  }
+}
+
+TEST(RoutePlanner, EverySegmentClearsEverySphereInRandomFields) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const double inflation = 0.6;
+  for (int trial = 0; trial < 30; ++trial) {
+    const int count = 5 + trial;
+    std::vector<Sphere> spheres;
+    for (int j = 0; j < count; ++j)
+      spheres.push_back(Sphere{Vector3d(2 + 26 * unit(rng), -8 + 16 * unit(rng), -8 + 16 * unit(rng)),
+                               Vector3d::Zero(), 0.5 + 1.5 * unit(rng)});
+    const Vector3d s(0, 0, 0), g(30, 0, 0);
+    std::erase_if(spheres, [&](const Sphere& sp) {
+      return sp.clearance(s, 0) < inflation + 0.1 || sp.clearance(g, 0) < inflation + 0.1;
+    });
+    RoutePlanner planner(RoutePlannerParams{.inflation = inflation, .max_spheres = 64});
+    const Route& route = planner.plan(s, g, spheres, 0.0);
+    ASSERT_NE(planner.stats().status, RouteStatus::NoPath) << "trial " << trial;
+    EXPECT_EQ(route.points[0], s);
+    EXPECT_EQ(route.points[route.size - 1], g);
+    EXPECT_GE(route_clearance(route, spheres, inflation, 0.0), -1e-9) << "trial " << trial;
+    EXPECT_NEAR(route.length, polyline_length(route), 1e-9);
+    EXPECT_GE(route.length, (g - s).norm());
+  }
+}
+
+TEST(RoutePlanner, NoLongerThanABruteForceLatticeSearchOnSmallFields) {
+  struct Case {
+    std::vector<Sphere> spheres;
+  };
+  const std::vector<Case> cases = {
+      {{Sphere{Vector3d(3, 0.3, 0), Vector3d::Zero(), 1.2}, Sphere{Vector3d(7, -0.5, 0.4), Vector3d::Zero(), 1.5}}},
+      {{Sphere{Vector3d(5, 1.2, 0), Vector3d::Zero(), 1.0}, Sphere{Vector3d(5, -1.2, 0), Vector3d::Zero(), 1.0},
+        Sphere{Vector3d(5, 0, 1.8), Vector3d::Zero(), 1.0}}},
+      {{Sphere{Vector3d(4, 0, 0), Vector3d::Zero(), 2.0}, Sphere{Vector3d(7.5, 0.5, -1), Vector3d::Zero(), 1.0}}},
+  };
+  const double inflation = 0.25;
+  const Vector3d s(0, 0, 0), g(10, 0, 0);
+  for (const Case& c : cases) {
+    RoutePlanner planner(RoutePlannerParams{.inflation = inflation, .max_spheres = 4});
+    const Route& route = planner.plan(s, g, c.spheres, 0.0);
+    ASSERT_EQ(planner.stats().status, RouteStatus::Planned);
+    EXPECT_GE(route_clearance(route, c.spheres, inflation, 0.0), -1e-9);
+    const double lattice =
+        lattice_length(s, g, c.spheres, inflation, Vector3d(-1, -5, -5), Vector3d(11, 5, 5), 0.25);
+    ASSERT_TRUE(std::isfinite(lattice));
+    // The lattice is an upper bound of the optimum within its metrication error (< 2 %).
+    EXPECT_LE(route.length, 1.01 * lattice) << "lattice " << lattice;
+    EXPECT_GE(route.length, 0.97 * lattice) << "lattice " << lattice;
+  }
+}
+
+TEST(RoutePlanner, KeepsItsSideAroundACentredSphereUnderPerturbedStarts) {
+  const Vector3d s(0, 0, 0), g(12, 0, 0);
+  const std::vector<Sphere> spheres = {Sphere{Vector3d(6, 0, 0), Vector3d::Zero(), 2.0}};
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0.0, 0.05);
+  RoutePlanner planner(RoutePlannerParams{.inflation = 0.5, .max_spheres = 2});
+  const Vector3d first_side = side_of(planner.plan(s, g, spheres, 0.0), s, g);
+  ASSERT_EQ(planner.stats().status, RouteStatus::Planned);
+  // Without hysteresis (a fresh plan every time) the perturbed starts pick different sides...
+  RoutePlanner fresh(RoutePlannerParams{.inflation = 0.5, .max_spheres = 2});
+  double fresh_min_dot = 1.0;
+  int kept = 0;
+  double planner_min_dot = 1.0;
+  for (int i = 0; i < 100; ++i) {
+    const Vector3d start = s + Vector3d(noise(rng), noise(rng), noise(rng));
+    fresh.reset();
+    fresh_min_dot = std::min(fresh_min_dot, side_of(fresh.plan(start, g, spheres, 0.0), s, g).dot(first_side));
+    const Route& route = planner.plan(start, g, spheres, 0.0);
+    kept += planner.stats().status == RouteStatus::Kept;
+    planner_min_dot = std::min(planner_min_dot, side_of(route, s, g).dot(first_side));
+    EXPECT_GE(route_clearance(route, spheres, 0.5, 0.0), -1e-9);
+  }
+  EXPECT_LT(fresh_min_dot, 0.5);
+  // ...with it, every replan keeps the first side.
+  EXPECT_EQ(kept, 100);
+  EXPECT_GT(planner_min_dot, 0.9);
+}
+
+TEST(RoutePlanner, SwitchesSideWhenTheOtherIsMuchShorter) {
+  const Vector3d s(0, 0, 0), g(12, 0, 0);
+  std::vector<Sphere> spheres = {Sphere{Vector3d(6, 0, 0), Vector3d::Zero(), 2.0}};
+  RoutePlanner planner(RoutePlannerParams{.inflation = 0.5, .max_spheres = 2, .switch_fraction = 0.05});
+  const Vector3d side = side_of(planner.plan(s, g, spheres, 0.0), s, g);
+  // Move the sphere 1.5 m towards the side taken: going round the other way is much shorter.
+  spheres[0].center += 1.5 * side;
+  const Route& route = planner.plan(s, g, spheres, 0.0);
+  EXPECT_EQ(planner.stats().status, RouteStatus::Planned);
+  EXPECT_LT(side_of(route, s, g).dot(side), -0.9);
+  EXPECT_LE(route.length, 1.01 * analytic_length(s, g, spheres[0].center, 2.5));
+}
+
+TEST(RoutePlanner, MovingSphereIsAvoidedOverTheLookAhead) {
+  const Vector3d s(0, 0, 0), g(12, 0, 0);
+  // Crosses the line at t = 1.5 s; planned at t = 1 with a 1 s look-ahead.
+  const std::vector<Sphere> spheres = {Sphere{Vector3d(6, -1.5, 0), Vector3d(0, 1.0, 0), 1.0}};
+  RoutePlanner planner(RoutePlannerParams{.inflation = 0.5, .max_spheres = 2, .lookahead = 1.0});
+  const Route& route = planner.plan(s, g, spheres, 1.0);
+  ASSERT_EQ(planner.stats().status, RouteStatus::Planned);
+  for (double tau = 0.0; tau <= 1.0 + 1e-12; tau += 0.05)
+    EXPECT_GE(route_clearance(route, spheres, 0.5, 1.0 + tau), -1e-9) << "tau " << tau;
+}
+
+TEST(RoutePlanner, CarrotPointsLieOnTheRouteAtTheGivenSpacing) {
+  const Vector3d s(0, 0, 0), g(12, 0, 0);
+  const std::vector<Sphere> spheres = {Sphere{Vector3d(6, 0.3, 0), Vector3d::Zero(), 2.0}};
+  RoutePlanner planner(RoutePlannerParams{.inflation = 0.5, .max_spheres = 2});
+  const Route& route = planner.plan(s, g, spheres, 0.0);
+  std::vector<Vector3d> refs(21);
+  // From a point just off the route's start.
+  const Vector3d position = s + Vector3d(0.0, 0.0, 0.05);
+  planner.reference(position, 2.0, 0.05, refs);
+  for (std::size_t k = 0; k < refs.size(); ++k) {
+    // On the route (distance to the polyline ~0) and k * 0.1 m along it from the projection.
+    double to_route = INFINITY;
+    for (int i = 0; i + 1 < route.size; ++i)
+      to_route = std::min(to_route, segment_point_distance(route.points[i], route.points[i + 1], refs[k]));
+    EXPECT_LT(to_route, 1e-9);
+    EXPECT_NEAR(planner.progress(refs[k]), planner.progress(position) + 0.1 * static_cast<double>(k), 1e-9);
+  }
+  // Beyond the end the carrot is the target.
+  planner.reference(g - Vector3d(0.05, 0, 0), 2.0, 0.05, refs);
+  EXPECT_EQ(refs.back(), g);
+  EXPECT_NEAR(planner.point_at(route.length + 5.0).x(), g.x(), 0.0);
+}
+
+TEST(RoutePlanner, FindsARouteWhenPushedInsideTheMargin) {
+  const Vector3d g(12, 0, 0);
+  const std::vector<Sphere> spheres = {Sphere{Vector3d(6, 0, 0), Vector3d::Zero(), 2.0}};
+  RoutePlanner planner(RoutePlannerParams{.inflation = 0.5, .max_spheres = 2});
+  const Vector3d start(3.8, 0.3, 0.0);  // 2.22 m from the centre: outside r, inside r + inflation
+  const Route& route = planner.plan(start, g, spheres, 0.0);
+  EXPECT_EQ(planner.stats().status, RouteStatus::Planned);
+  EXPECT_EQ(route.points[route.size - 1], g);
+  // Clear of the true sphere, and of the sphere shrunk to the start's distance.
+  const double shrunk = (start - spheres[0].center).norm() - 2.0;
+  EXPECT_GE(route_clearance(route, spheres, shrunk - 1e-5, 0.0), -1e-9);
+}
+
+TEST(RoutePlanner, NoPathWhenTheTargetIsEnclosed) {
+  const Vector3d s(0, 0, 0), g(10, 0, 0);
+  // Six spheres boxing the target in (touching once inflated).
+  std::vector<Sphere> spheres;
+  for (int axis = 0; axis < 3; ++axis)
+    for (double sign : {-1.0, 1.0}) {
+      Vector3d c = g;
+      c[axis] += sign * 1.5;
+      spheres.push_back(Sphere{c, Vector3d::Zero(), 1.2});
+    }
+  RoutePlanner planner(RoutePlannerParams{.inflation = 0.3, .max_spheres = 8});
+  const Route& route = planner.plan(s, g, spheres, 0.0);
+  EXPECT_EQ(planner.stats().status, RouteStatus::NoPath);
+  EXPECT_EQ(route.size, 2);
+}
+
+TEST(RoutePlanner, RejectsBadParameters) {
+  EXPECT_THROW(RoutePlanner(RoutePlannerParams{.inflation = -1.0}), std::invalid_argument);
+  EXPECT_THROW(RoutePlanner(RoutePlannerParams{.max_spheres = -1}), std::invalid_argument);
+  EXPECT_THROW(RoutePlanner(RoutePlannerParams{.samples_per_sphere = 4}), std::invalid_argument);
+  EXPECT_THROW(RoutePlanner(RoutePlannerParams{.switch_fraction = 1.0}), std::invalid_argument);
+  EXPECT_THROW(RoutePlanner(RoutePlannerParams{.lookahead = NAN}), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace sidestep
