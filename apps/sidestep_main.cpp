@@ -87,10 +87,10 @@ std::string format_optional(const std::optional<double>& value, const char* form
 
 void print_header(int width) {
   std::printf("%-*s %-7s %9s %9s %9s %-9s %8s %8s %14s %6s %9s\n", width, "scenario", "reached",
-              "t_target", "final_err", "clearance", "collision", "path", "straight",
+              "t_target", "final_err", "clearance", "collision", "path", "shortest",
               "solve med/p99", "misses", "est_rmse");
   std::printf("%-20s %-7s %9s %9s %9s %-9s %8s %8s %14s %6s %9s\n", "", "", "[s]", "[m]", "[m]",
-              "", "[m]", "line [m]", "[ms]", "", "[m]");
+              "", "[m]", "[m]", "[ms]", "", "[m]");
 }
 
 void print_row(const sidestep::RunSummary& s, int width) {
@@ -99,7 +99,7 @@ void print_row(const sidestep::RunSummary& s, int width) {
   std::printf("%-*s %-7s %9s %9.3f %9s %-9s %8.2f %8.2f %14s %6d %9s\n", width, s.scenario.c_str(),
               s.reached ? "yes" : "NO", format_optional(s.time_to_target, "%.2f").c_str(),
               s.final_position_error, format_optional(s.min_clearance, "%.3f").c_str(),
-              s.collision ? "YES" : "no", s.path_length, s.straight_line_distance, solve,
+              s.collision ? "YES" : "no", s.path_length, s.shortest_path_length, solve,
               s.deadline_misses,
               s.estimation ? format_optional(s.estimation->position_rmse, "%.3f").c_str() : "-");
   std::fflush(stdout);

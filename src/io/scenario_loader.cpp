@@ -679,6 +679,7 @@ constexpr Choice<ModelKind> kModels[] = {{"thrust_attitude", ModelKind::ThrustAt
 constexpr Choice<ControllerKind> kControllers[] = {{"nmpc", ControllerKind::Nmpc},
                                                    {"linear_mpc", ControllerKind::LinearMpc}};
 constexpr Choice<EstimatorKind> kEstimators[] = {{"ekf", EstimatorKind::Ekf}, {"none", EstimatorKind::None}};
+constexpr Choice<GuidanceKind> kGuidance[] = {{"route", GuidanceKind::Route}, {"none", GuidanceKind::None}};
 constexpr Choice<Integrator> kThrustAttitudeIntegrators[] = {{"euler", Integrator::Euler},
                                                              {"rk4", Integrator::Rk4}};
 constexpr Choice<Integrator> kDoubleIntegratorIntegrators[] = {{"euler", Integrator::Euler},
@@ -932,6 +933,13 @@ void read_sensing(const Map& top, Scenario& s) {
   s.sensing = config;
 }
 
+void read_guidance(const Map& top, Scenario& s) {
+  const auto guidance = top.map("guidance", {"type", "speed"});
+  if (!guidance) return;
+  guidance->choice("type", s.guidance.type, kGuidance);
+  guidance->number("speed", s.guidance.speed, Range{0.0, kMaxGuidanceSpeed, true});
+}
+
 void read_simulation(const Map& top, Scenario& s) {
   const auto simulation = top.map("simulation", {"substeps", "seed"});
   if (!simulation) return;
@@ -985,7 +993,7 @@ Scenario read_scenario(const YAML::Node& root, IssueLog& log) {
   }
   const Map top(log, root, "", 0,
                 {"name", "description", "model", "dt", "duration", "start", "target", "obstacles", "safety_margin",
-                 "controller", "estimator", "disturbance", "sensing", "simulation"});
+                 "controller", "estimator", "disturbance", "sensing", "guidance", "simulation"});
   read_name(top, s);
   top.text("description", s.description);
   std::optional<ModelKind> model;
@@ -1005,6 +1013,7 @@ Scenario read_scenario(const YAML::Node& root, IssueLog& log) {
   read_estimator(top, s);
   read_disturbance(top, s);
   read_sensing(top, s);
+  read_guidance(top, s);
   read_simulation(top, s);
   check_run_size(top, s, timing_ok, obstacle_count, controller);
   return s;

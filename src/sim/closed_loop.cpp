@@ -9,6 +9,7 @@
 #include "sidestep/estimation/ekf.hpp"
 #include "sidestep/estimation/obstacle_tracker.hpp"
 #include "sidestep/guidance/obstacle_margins.hpp"
+#include "sidestep/guidance/route_planner.hpp"
 #include "sidestep/model/discrete_model.hpp"
 #include "sidestep/sim/controller_factory.hpp"
 #include "sidestep/sim/gnss_sensor.hpp"
@@ -17,6 +18,7 @@
 
 namespace sidestep {
 namespace {
+
 
 // Each random source gets its own stream, so adding a sensor does not change the others.
 enum class RandomSource : std::uint64_t {
@@ -127,6 +129,21 @@ RunResult run_closed_loop(const Scenario& s) {
   std::vector<Sphere> inflated(static_cast<std::size_t>(sphere_capacity));
   const UncertaintyMargin margin{};
 
+  // Guidance (NMPC only): a shortest route around the inflated spheres, sampled ahead of the
+  // drone at the guidance speed, gives the NMPC a reference per stage, so a short horizon
+  // neither stalls in front of a sphere nor picks its side by chance.
+  const bool use_guidance =
+      s.controller.type == ControllerKind::Nmpc && s.guidance.type == GuidanceKind::Route;
+  std::optional<RoutePlanner> planner;
+  std::vector<Eigen::Vector3d> references(static_cast<std::size_t>(s.controller.horizon + 1));
+  if (use_guidance) {
+    RoutePlannerParams route_params;
+    route_params.inflation = s.safety_margin + 0.3;  // keep the route off the NMPC's constraint
+    route_params.max_spheres = sphere_capacity;
+    route_params.lookahead = s.controller.horizon * s.dt;
+    planner.emplace(route_params);
+  }
+
   for (int k = 0; k < steps; ++k) {
     const double t = k * s.dt;
     StepRecord& row = log.steps[static_cast<std::size_t>(k)];
@@ -179,10 +196,17 @@ RunResult run_closed_loop(const Scenario& s) {
     row.known_obstacles = n_known;
     row.uncertainty_margin = n_known > 0 ? inflated[0].radius - known[0].radius : 0.0;
 
+    const std::span<const Sphere> avoid(inflated.data(), static_cast<std::size_t>(n_known));
     const auto started = std::chrono::steady_clock::now();
-    const ControlCommand command =
-        controller->step(x_for_controller, t, s.target_position,
-                         std::span<const Sphere>(inflated.data(), static_cast<std::size_t>(n_known)));
+    ControlCommand command;
+    if (use_guidance) {
+      const Eigen::Vector3d here = x_for_controller.template head<3>();
+      planner->plan(here, s.target_position, avoid, t);
+      planner->reference(here, s.guidance.speed, s.dt, references);
+      command = controller->step(x_for_controller, t, std::span<const Eigen::Vector3d>(references), avoid);
+    } else {
+      command = controller->step(x_for_controller, t, s.target_position, avoid);
+    }
     const auto finished = std::chrono::steady_clock::now();
     row.solve_ms = std::chrono::duration<double, std::milli>(finished - started).count();
     row.u = command.u;

@@ -14,6 +14,8 @@ namespace {
 // (they are still logged and scored).
 class LinearMpcController final : public Controller<DoubleIntegrator> {
  public:
+  using Controller<DoubleIntegrator>::step;
+
   explicit LinearMpcController(const LinearMpcParams& params) : mpc_(params) {
     predicted_.resize(static_cast<std::size_t>(params.horizon + 1));
   }

@@ -2,6 +2,7 @@
 #include <cmath>
 #include <vector>
 
+#include "sidestep/guidance/route_planner.hpp"
 #include "sidestep/sim/closed_loop.hpp"
 
 namespace sidestep {
@@ -34,6 +35,14 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
   out.scenario = s.name;
   out.steps = static_cast<int>(log.steps.size());
   out.straight_line_distance = (s.target_position - s.start_position).norm();
+  {
+    RoutePlannerParams params;
+    params.inflation = s.safety_margin;
+    params.max_spheres = static_cast<int>(s.obstacles.size());
+    params.lookahead = 0.0;  // the spheres as they stand at t = 0
+    RoutePlanner planner(params);
+    out.shortest_path_length = planner.plan(s.start_position, s.target_position, s.obstacles, 0.0).length;
+  }
   if (log.steps.empty()) return out;
 
   std::size_t reach_index = log.steps.size() - 1;

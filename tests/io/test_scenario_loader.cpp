@@ -587,7 +587,7 @@ TEST(ScenarioLoader, UnknownKeysAreListedWithTheAllowedOnes) {
   EXPECT_EQ(issue_at(top, "horizon").line, 11);
   EXPECT_TRUE(contains(issue_at(top, "horizon").message,
                        "unknown key (allowed here: name, description, model, dt, duration, start, target, "
-                       "obstacles, safety_margin, controller, estimator, disturbance, sensing, simulation)"));
+                       "obstacles, safety_margin, controller, estimator, disturbance, sensing, guidance, simulation)"));
 
   const auto nested = issues_of(base_with("controller", "controller:\n  type: nmpc\n  solver: {tol: 1}\n"));
   ASSERT_EQ(nested.size(), 1u);
@@ -1149,6 +1149,28 @@ TEST_F(ScenarioLoaderFile, LongUnknownKeyIsShortenedInItsKeyPath) {
   EXPECT_EQ(issues[0].key_path, std::string(64, 'k') + "...");
   EXPECT_EQ(issues[0].line, 11);
   EXPECT_LT(issues[0].to_string().size(), 400u);
+}
+
+}  // namespace
+}  // namespace sidestep
+
+namespace sidestep {
+namespace {
+
+// `guidance` (beyond SPEC 2): route by default at 3 m/s; none switches it off; a bad type or
+// speed is an error at its key path.
+TEST(ScenarioLoader, GuidanceDefaultsToARouteAndRejectsBadValues) {
+  const Scenario defaults = parse_scenario(base_with("", ""));
+  EXPECT_EQ(defaults.guidance.type, GuidanceKind::Route);
+  EXPECT_DOUBLE_EQ(defaults.guidance.speed, 3.0);
+  const Scenario off = parse_scenario(base_with("guidance", "guidance: {type: none, speed: 2.5}\n"));
+  EXPECT_EQ(off.guidance.type, GuidanceKind::None);
+  EXPECT_DOUBLE_EQ(off.guidance.speed, 2.5);
+  const auto issues = issues_of(base_with("guidance", "guidance: {type: astar, speed: 0}\n"));
+  EXPECT_NE(issue_at(issues, "guidance.type").message.find("route"), std::string::npos);
+  EXPECT_FALSE(issue_at(issues, "guidance.speed").message.empty());
+  const auto unknown = issues_of(base_with("guidance", "guidance: {kind: route}\n"));
+  EXPECT_FALSE(issue_at(unknown, "guidance.kind").message.empty());
 }
 
 }  // namespace

@@ -83,7 +83,7 @@ INSTANTIATE_TEST_SUITE_P(Scenarios, ObstacleFlight,
                                            "head-on", "sphere-field", "moving-spheres",
                                            "fast-start", "sensed-field", "sensed-moving",
                                            "sensed-two-spheres", "noisy-gnss", "gnss-outage",
-                                           "gnss-glitch", "windy"),
+                                           "gnss-glitch", "windy", "sphere-on-line"),
                          [](const auto& info) {
                            std::string name = info.param;
                            std::replace(name.begin(), name.end(), '-', '_');
@@ -206,6 +206,48 @@ TEST(ClosedLoop, WindIsEstimatedAndCompensatedSoTheTargetIsReached) {
     mean_error += (run.log.steps[k].position - s.target_position).norm() / window;
   }
   EXPECT_LT(mean_error, s.target_tolerance);
+}
+
+/// The shortest path from a to b around one sphere (centre c, radius R) when the segment is
+/// blocked: tangent, great-circle arc, tangent, all in the plane through a, b and c.
+double tangent_arc_tangent(const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                           const Eigen::Vector3d& c, double radius) {
+  const double da = (a - c).norm(), db = (b - c).norm();
+  const double angle = std::acos(std::clamp((a - c).dot(b - c) / (da * db), -1.0, 1.0));
+  const double arc = angle - std::acos(radius / da) - std::acos(radius / db);
+  if (arc <= 0.0) return (b - a).norm();  // the straight segment clears the sphere
+  return std::sqrt(da * da - radius * radius) + std::sqrt(db * db - radius * radius) + radius * arc;
+}
+
+// With guidance, a flight around one static sphere is within 10 % of the geometric shortest
+// path around the sphere inflated by r_s (computed here analytically, not by the planner),
+// including the perfectly symmetric case of a sphere centred on the straight line; and the
+// summary's shortest_path_length agrees with the analytic length.
+TEST(ClosedLoop, GuidedFlightsAroundOneSphereAreWithinTenPercentOfTheShortestPath) {
+  for (const char* name : {"sphere-on-line", "sphere-across-path"}) {
+    const Scenario s = load(name);
+    ASSERT_EQ(s.obstacles.size(), 1u);
+    ASSERT_EQ(s.guidance.type, GuidanceKind::Route);
+    const double shortest = tangent_arc_tangent(s.start_position, s.target_position,
+                                                s.obstacles[0].center,
+                                                s.obstacles[0].radius + s.safety_margin);
+    ASSERT_GT(shortest, (s.target_position - s.start_position).norm() + 0.1) << name;
+    const RunResult run = simulate(s);
+    EXPECT_TRUE(run.summary.reached) << name;
+    EXPECT_FALSE(run.summary.collision) << name;
+    EXPECT_LE(run.summary.path_length, 1.10 * shortest) << name;
+    EXPECT_NEAR(run.summary.shortest_path_length, shortest, 0.01 * shortest) << name;
+  }
+}
+
+// Guidance makes the path shorter than the NMPC alone on the symmetric case.
+TEST(ClosedLoop, GuidanceShortensTheFlightAroundASphereOnTheLine) {
+  Scenario s = load("sphere-on-line");
+  const RunResult guided = simulate(s);
+  s.guidance.type = GuidanceKind::None;
+  const RunResult alone = simulate(s);
+  EXPECT_TRUE(alone.summary.reached);
+  EXPECT_LT(guided.summary.path_length, alone.summary.path_length - 1.0);
 }
 
 TEST(ClosedLoop, NonlinearFreeReachesItsTargetAndStaysThere) {

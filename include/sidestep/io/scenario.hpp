@@ -73,6 +73,17 @@ struct SensingConfig {
   double sigma = 0.05;  ///< m, std of each detected centre coordinate
 };
 
+enum class GuidanceKind { None, Route };
+
+/// Beyond SPEC 2: `guidance: {type: route | none, speed: 3.0}` (NMPC only; the linear MPC
+/// flies straight to its target).
+struct GuidanceConfig {
+  /// route: the NMPC's per-stage references follow a shortest route around the inflated
+  /// spheres (guidance/route_planner.hpp); none: every stage is pulled to the target (SPEC 1).
+  GuidanceKind type = GuidanceKind::Route;
+  double speed = 3.0;  ///< m/s, > 0: how fast the reference moves along the route
+};
+
 struct SimulationConfig {
   int substeps = 10;       ///< truth RK4 steps per dt, >= 1
   std::uint64_t seed = 1;  ///< noise seed
@@ -96,6 +107,7 @@ struct Scenario {
   EstimatorConfig estimator{};
   DisturbanceConfig disturbance{};
   std::optional<SensingConfig> sensing;  ///< empty: every obstacle known exactly at all times
+  GuidanceConfig guidance{};
   SimulationConfig simulation{};
 
   /// K = duration / dt rounded to the nearest integer (SPEC 5).

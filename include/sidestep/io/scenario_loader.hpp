@@ -38,6 +38,7 @@ inline constexpr long kMaxObstacleConstraints = 100000;  ///< N M, constraints p
 /// K (M + N + 1), positions logged by a run: at most ~1.2 GB of log and ~1.5 GB of CSV.
 inline constexpr double kMaxLoggedPositions = 5e7;
 inline constexpr int kMaxSubsteps = 1000;             ///< simulation.substeps (truth RK4 steps per dt)
+inline constexpr double kMaxGuidanceSpeed = 100.0;   ///< guidance.speed (m/s)
 inline constexpr int kMaxSolverIterations = 1000000;  ///< controller.solver.max_iterations
 inline constexpr int kMaxGnssIntervals = 1000;        ///< entries of gnss.outages, and of gnss.glitches
 

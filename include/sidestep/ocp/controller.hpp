@@ -33,6 +33,15 @@ class Controller {
   virtual ControlCommand step(const State& x, double t, const Eigen::Vector3d& target,
                               std::span<const Sphere> obstacles) = 0;
 
+  /// As step(), but the position the cost pulls each stage k = 0..N toward is given per
+  /// stage (`references`, N + 1 points, e.g. a guidance route sampled ahead of the drone).
+  /// Controllers without per-stage references fly to references.back().
+  virtual ControlCommand step(const State& x, double t,
+                              std::span<const Eigen::Vector3d> references,
+                              std::span<const Sphere> obstacles) {
+    return step(x, t, references.back(), obstacles);
+  }
+
   /// Forget any warm start (e.g. after an estimator reset).
   virtual void reset() = 0;
 

@@ -84,6 +84,31 @@ class Nmpc final : public Controller<Model> {
 
   ControlCommand step(const State& x, double t, const Eigen::Vector3d& target,
                       std::span<const Sphere> obstacles) override {
+    if (!target.allFinite()) return solve(x, t, obstacles, false);
+    problem_.set_reference(target);
+    return solve(x, t, obstacles, true);
+  }
+
+  /// Per-stage references p*_0..p*_N (N + 1 points; another count falls back to the last
+  /// point as a single target).
+  ControlCommand step(const State& x, double t, std::span<const Eigen::Vector3d> references,
+                      std::span<const Sphere> obstacles) override {
+    if (references.empty()) return solve(x, t, obstacles, false);
+    bool finite = true;
+    for (const Eigen::Vector3d& p : references) finite = finite && p.allFinite();
+    if (!finite) return solve(x, t, obstacles, false);
+    if (static_cast<int>(references.size()) == params_.horizon + 1) {
+      problem_.set_references(references);
+    } else {
+      problem_.set_reference(references.back());
+    }
+    return solve(x, t, obstacles, true);
+  }
+
+ private:
+  /// One solve with the references already set (unless !references_finite).
+  ControlCommand solve(const State& x, double t, std::span<const Sphere> obstacles,
+                       bool references_finite) {
     const int previous_spheres = problem_.num_spheres();
     if (warm_) {
       problem_.shift_inputs(inputs_);
@@ -91,11 +116,10 @@ class Nmpc final : public Controller<Model> {
     previous_ = inputs_;  // the plan to fall back on: shifted, or hover when cold
 
     ControlCommand command;
-    if (!x.allFinite() || !target.allFinite() || !std::isfinite(t)) {
+    if (!x.allFinite() || !references_finite || !std::isfinite(t)) {
       return fallback(command);
     }
     problem_.set_initial_state(x);
-    problem_.set_reference(target);
     const int spheres = problem_.set_obstacles(obstacles, t, params_.safety_margin);
     if (warm_ && spheres == previous_spheres && spheres > 0) {
       problem_.shift_multipliers(solver_.multipliers());
@@ -117,6 +141,8 @@ class Nmpc final : public Controller<Model> {
     return command;
   }
 
+
+ public:
   /// The prediction model adds this acceleration (m/s^2) from the next step on, and the
   /// input reference becomes the hover input that cancels it. Only models with
   /// `params.external_acceleration` take it; non-finite values are ignored.

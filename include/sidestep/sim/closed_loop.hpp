@@ -75,6 +75,9 @@ struct RunSummary {
   std::optional<double> min_clearance;   ///< m; empty without obstacles
   double path_length = 0.0;              ///< m, up to time_to_target (or the end)
   double straight_line_distance = 0.0;   ///< m, start to target
+  /// m, the planner's shortest path from the start around the spheres at t = 0 inflated by
+  /// r_s (guidance/route_planner.hpp); the straight line when nothing blocks it.
+  double shortest_path_length = 0.0;
   int input_bound_violations = 0;        ///< steps with any input outside its bounds
   SolveTimeStats solve_time_ms{};
   int deadline_misses = 0;               ///< steps with solve_ms > dt * 1000
