@@ -335,6 +335,92 @@ TEST(NmpcProblem, FusedThrustAttitudeEulerStepMatchesDiscreteModel) {
   }
 }
 
+/// Both fused steps (with and without Jacobians) equal DiscreteModel's with an external
+/// acceleration (the wind estimate) in the model.
+TEST(NmpcProblem, FusedEulerStepsMatchDiscreteModelWithExternalAcceleration) {
+  std::mt19937 rng(43);
+  ThrustAttitude continuous;
+  continuous.params.external_acceleration = Eigen::Vector3d(0.7, -0.4, 0.25);
+  const DiscreteModel<ThrustAttitude> model(continuous, Integrator::Euler, 0.05);
+  ThrustAttitude::StateMatrix a, a_ref;
+  ThrustAttitude::InputMatrix b, b_ref;
+  detail::init_thrust_attitude_euler_jacobians(model.model().params, model.sample_time(), a, b);
+  for (int trial = 0; trial < 20; ++trial) {
+    const auto x = random_state<ThrustAttitude::State>(rng);
+    const ThrustAttitude::Input u(rng() % 9 + 5.0, 0.3 * std::sin(trial), -0.2 * std::cos(trial));
+    ThrustAttitude::State next, next_only, next_ref;
+    detail::thrust_attitude_euler_step(model.model().params, model.sample_time(), x, u, next, a, b);
+    detail::thrust_attitude_euler_next(model.model().params, model.sample_time(), x, u, next_only);
+    model.step_with_jacobians(x, u, next_ref, a_ref, b_ref);
+    EXPECT_LE((next - next_ref).norm(), 1e-14 * next_ref.norm());
+    EXPECT_LE((next_only - next_ref).norm(), 1e-14 * next_ref.norm());
+    EXPECT_LE((a - a_ref).norm(), 1e-15 * a_ref.norm());
+    EXPECT_LE((b - b_ref).norm(), 1e-15 * (1.0 + b_ref.norm()));
+  }
+}
+
+/// The diagonal d^2 f / d u_0i^2 of the Gauss-Newton Hessian at hover, by central finite
+/// differences of the predicted positions and velocities (independent of the problem's
+/// sensitivity propagation).
+Eigen::Vector3d gauss_newton_diagonal_by_differences(const NmpcProblem<ThrustAttitude>& problem,
+                                                     const CostWeights& w) {
+  NmpcProblem<ThrustAttitude> copy = problem;
+  copy.set_initial_state(ThrustAttitude::State::Zero());
+  Eigen::VectorXd z = copy.input_reference().replicate(copy.horizon(), 1);
+  Eigen::Vector3d diagonal;
+  for (int i = 0; i < 3; ++i) {
+    const double h = 1e-6;
+    Eigen::VectorXd plus = z, minus = z;
+    plus(i) += h;
+    minus(i) -= h;
+    copy.cost(plus);
+    const std::vector<ThrustAttitude::State> x_plus(copy.predicted_states().begin(),
+                                                    copy.predicted_states().end());
+    copy.cost(minus);
+    const std::vector<ThrustAttitude::State> x_minus(copy.predicted_states().begin(),
+                                                     copy.predicted_states().end());
+    double sum = w.input;
+    for (int k = 1; k <= copy.horizon(); ++k) {
+      const ThrustAttitude::State dx = (x_plus[k] - x_minus[k]) / (2.0 * h);
+      const bool terminal = k == copy.horizon();
+      sum += (terminal ? w.terminal_position : w.position) * dx.head<3>().squaredNorm() +
+             (terminal ? w.terminal_velocity : w.velocity) * dx.segment<3>(3).squaredNorm();
+    }
+    diagonal(i) = 2.0 * sum;
+  }
+  return diagonal;
+}
+
+TEST(NmpcProblem, VariableScalingIsInverseSqrtOfGaussNewtonDiagonalAtHover) {
+  for (const CostWeights& w : {test_weights(), CostWeights{3.0, 0.0, 0.0, 10.0, 0.0}}) {
+    const auto model = thrust_attitude(Integrator::Euler);
+    const NmpcProblem<ThrustAttitude> problem(model, kHorizon, w,
+                                              Eigen::Vector3d(5.0, -0.35, -0.35),
+                                              Eigen::Vector3d(13.5, 0.35, 0.35), 0);
+    const Eigen::Vector3d diagonal = gauss_newton_diagonal_by_differences(problem, w);
+    Eigen::Vector3d expected = diagonal.cwiseSqrt().cwiseInverse();
+    expected /= expected.maxCoeff();
+    Eigen::VectorXd s(problem.num_variables());
+    ASSERT_TRUE(problem.variable_scaling(s));
+    for (int k = 0; k < kHorizon; ++k) {
+      EXPECT_LE((s.segment<3>(3 * k) - expected).lpNorm<Eigen::Infinity>(), 1e-6) << k;
+    }
+    // The attitude references reach p through g and the attitude loop, the thrust directly.
+    EXPECT_EQ(s(0), 1.0);
+    EXPECT_LT(s(1), 0.9);
+    EXPECT_NEAR(s(1), s(2), 1e-12);
+    std::printf("[ nmpc_problem ] input scaling (%.4f, %.4f, %.4f)\n", s(0), s(1), s(2));
+  }
+}
+
+TEST(NmpcProblem, DoubleIntegratorNeedsNoVariableScaling) {
+  // Its three accelerations reach the positions alike: no scaling, s is left untouched.
+  const auto problem = make_problem(double_integrator(Integrator::Euler), 0);
+  Eigen::VectorXd s = Eigen::VectorXd::Constant(problem.num_variables(), -1.0);
+  EXPECT_FALSE(problem.variable_scaling(s));
+  EXPECT_EQ(s, Eigen::VectorXd::Constant(problem.num_variables(), -1.0));
+}
+
 TEST(NmpcProblem, ConstraintsMatchSphereDistancesAtPredictedCentres) {
   std::mt19937 rng(51);
   const auto model = thrust_attitude(Integrator::Rk4);

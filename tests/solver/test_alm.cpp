@@ -230,33 +230,41 @@ TEST(Alm, SolvesUnionOfTwoSpheresToKktPointMatchingBruteForce) {
               solver.multipliers()(0), solver.multipliers()(1));
 }
 
-TEST(Alm, WarmStartFromPreviousMultipliersTakesFewerIterations) {
+// An MPC-like sequence: the target moves a little per step; one solver keeps its multipliers
+// and penalty from step to step (warm), the other is reset before every step (cold); both
+// start from the warm solver's previous solution. Iteration counts of a single problem
+// depend on where the inner tolerance schedule happens to land (a cold round may overshoot
+// to the final tolerance early), so the comparison is over the whole sequence. Each step is
+// checked against the cold solve: the same KKT point. And the warm penalty never grows: a
+// warm start whose first inner solve returns at once (the previous solution already meets
+// the loose first tolerance) must not feed that round's violation, which belongs to the
+// previous problem, to the penalty rule (it used to, and rho grew 5x on the first step).
+TEST(Alm, WarmStartOverNearbyProblemsTakesFewerIterationsAndKeepsPenalty) {
   DistanceProblem p = sphere_problem();
   AlmParams params;
-  AlmSolver<DistanceProblem> solver(p, params);
+  AlmSolver<DistanceProblem> warm(p, params), cold(p, params);
   Eigen::VectorXd z = p.target;
-  ASSERT_EQ(solver.solve(p, z).status, SolverStatus::Converged);
+  ASSERT_EQ(warm.solve(p, z).status, SolverStatus::Converged);
 
-  p.target += Eigen::Vector3d(1e-3, -2e-3, 1e-3);  // the next MPC step's, slightly moved
-  const Eigen::VectorXd previous_solution = z;
-
-  Eigen::VectorXd z_warm = previous_solution;
-  const AlmStats warm = solver.solve(p, z_warm);
-
-  solver.reset();
-  EXPECT_EQ(solver.multipliers()(0), 0.0);
-  EXPECT_EQ(solver.penalty(), params.initial_penalty);
-  Eigen::VectorXd z_cold = previous_solution;
-  const AlmStats cold = solver.solve(p, z_cold);
-
-  ASSERT_EQ(warm.status, SolverStatus::Converged);
-  ASSERT_EQ(cold.status, SolverStatus::Converged);
-  EXPECT_LT((z_warm - z_cold).lpNorm<Eigen::Infinity>(), 1e-4);
-  EXPECT_LT(warm.inner_iterations, cold.inner_iterations);
-  EXPECT_LE(warm.outer_iterations, cold.outer_iterations);
-  std::printf("[ alm ] warm start: %d outer / %d inner; cold: %d outer / %d inner\n",
-              warm.outer_iterations, warm.inner_iterations, cold.outer_iterations,
-              cold.inner_iterations);
+  int warm_total = 0, cold_total = 0;
+  for (int step = 0; step < 30; ++step) {
+    p.target += Eigen::Vector3d(1e-3, -2e-3, 1e-3);  // the next MPC step's, slightly moved
+    Eigen::VectorXd z_cold = z;
+    const AlmStats w = warm.solve(p, z);
+    cold.reset();
+    const AlmStats c = cold.solve(p, z_cold);
+    ASSERT_EQ(w.status, SolverStatus::Converged) << step;
+    ASSERT_EQ(c.status, SolverStatus::Converged) << step;
+    expect_kkt(p, z, warm.multipliers(), params);
+    EXPECT_LT((z - z_cold).lpNorm<Eigen::Infinity>(), 1e-4) << step;
+    EXPECT_NEAR(warm.multipliers()(0), cold.multipliers()(0), 1e-3) << step;
+    EXPECT_EQ(w.penalty, params.initial_penalty) << step;
+    warm_total += w.inner_iterations;
+    cold_total += c.inner_iterations;
+  }
+  EXPECT_LT(warm_total, cold_total);
+  std::printf("[ alm ] 30 nearby problems: %d inner iterations warm, %d cold\n", warm_total,
+              cold_total);
 }
 
 /// Rosenbrock in 2-D with no constraints, as an AlmProblem.

@@ -1,12 +1,15 @@
 // L-BFGS: on a quadratic with A-conjugate steps, n updates give H = A^{-1} exactly (the
 // hereditary property of BFGS); with any steps the newest secant condition H y = s holds;
-// the curvature safeguard skips bad pairs; reset() gives H = I.
+// the curvature safeguard skips bad pairs; reset() gives H = I; apply_masked() equals the
+// dense BFGS recursion of the pairs cut to the free set.
 
 #include <gtest/gtest.h>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
+#include <algorithm>
 #include <random>
+#include <vector>
 
 #include "sidestep/solver/lbfgs.hpp"
 
@@ -113,6 +116,99 @@ TEST(Lbfgs, MatchesDenseBfgsRecursionWithScaledInitialMatrix) {
   Eigen::VectorXd hq = q;
   lbfgs.apply(hq);
   EXPECT_LT((hq - h * q).norm(), 1e-12 * (h * q).norm());
+}
+
+/// The dense BFGS recursion of the pairs cut to the rows `free` (a compact matrix,
+/// |free| x |free|), H0 = (s'y / y'y) I of the newest: the reference of apply_masked.
+Eigen::MatrixXd dense_bfgs_cut(const std::vector<Eigen::VectorXd>& steps,
+                               const std::vector<Eigen::VectorXd>& differences,
+                               const std::vector<int>& free) {
+  const int nf = static_cast<int>(free.size());
+  std::vector<Eigen::VectorXd> s, y;
+  for (std::size_t j = 0; j < steps.size(); ++j) {
+    Eigen::VectorXd sj(nf), yj(nf);
+    for (int a = 0; a < nf; ++a) {
+      sj(a) = steps[j](free[a]);
+      yj(a) = differences[j](free[a]);
+    }
+    s.push_back(sj);
+    y.push_back(yj);
+  }
+  Eigen::MatrixXd h = (s.back().dot(y.back()) / y.back().squaredNorm()) *
+                      Eigen::MatrixXd::Identity(nf, nf);
+  for (std::size_t j = 0; j < s.size(); ++j) {
+    const double rho = 1.0 / s[j].dot(y[j]);
+    const Eigen::MatrixXd v = Eigen::MatrixXd::Identity(nf, nf) - rho * y[j] * s[j].transpose();
+    h = v.transpose() * h * v + rho * s[j] * s[j].transpose();
+  }
+  return h;
+}
+
+TEST(Lbfgs, ApplyMaskedMatchesDenseBfgsOfPairsCutToFreeSet) {
+  std::mt19937 rng(11);
+  const int n = 8;
+  const int memory = 4;
+  Lbfgs lbfgs(n, memory);
+  std::vector<Eigen::VectorXd> steps, differences;
+  for (int j = 0; j < memory + 2; ++j) {  // the ring buffer wraps
+    const Eigen::VectorXd s = random_vector(n, rng);
+    const Eigen::VectorXd y = s + 0.2 * random_vector(n, rng).cwiseProduct(s);  // s_i y_i > 0
+    ASSERT_TRUE(lbfgs.update(s, y));
+    steps.push_back(s);
+    differences.push_back(y);
+  }
+  steps.erase(steps.begin(), steps.begin() + 2);
+  differences.erase(differences.begin(), differences.begin() + 2);
+  // Few fixed (the cut products are the full ones minus the fixed part) and many fixed
+  // (summed over the free ones): both ways of computing them.
+  for (const std::vector<int>& fixed : {std::vector<int>{1, 6}, std::vector<int>{0, 2, 3, 5, 7}}) {
+    std::vector<int> free;
+    for (int i = 0; i < n; ++i) {
+      if (std::find(fixed.begin(), fixed.end(), i) == fixed.end()) free.push_back(i);
+    }
+    const Eigen::MatrixXd h = dense_bfgs_cut(steps, differences, free);
+    const Eigen::VectorXd q = random_vector(n, rng);
+    Eigen::VectorXd q_free(free.size());
+    for (std::size_t a = 0; a < free.size(); ++a) q_free(a) = q(free[a]);
+    const Eigen::VectorXd expected = h * q_free;
+    Eigen::VectorXd hq = q;
+    ASSERT_TRUE(lbfgs.apply_masked(hq, fixed, free));
+    for (const int i : fixed) EXPECT_EQ(hq(i), 0.0);
+    for (std::size_t a = 0; a < free.size(); ++a) {
+      EXPECT_NEAR(hq(free[a]), expected(a), 1e-12 * expected.norm()) << fixed.size();
+    }
+  }
+  // Nothing fixed: apply_masked is apply.
+  std::vector<int> all(n);
+  for (int i = 0; i < n; ++i) all[i] = i;
+  const Eigen::VectorXd q = random_vector(n, rng);
+  Eigen::VectorXd masked = q, plain = q;
+  ASSERT_TRUE(lbfgs.apply_masked(masked, {}, all));
+  lbfgs.apply(plain);
+  EXPECT_LT((masked - plain).norm(), 1e-14 * plain.norm());
+}
+
+TEST(Lbfgs, ApplyMaskedSkipsPairsWhoseCutCurvatureFails) {
+  const int n = 3;
+  Lbfgs lbfgs(n, 3);
+  // s'y = 2 - 1 = 1 > 0 in full, but cut to J = {1, 2} the curvature is -1.
+  const Eigen::Vector3d s_bad(1.0, 1.0, 0.0), y_bad(2.0, -1.0, 0.0);
+  const Eigen::Vector3d s_good(0.0, 1.0, 1.0), y_good(0.0, 2.0, 1.0);
+  ASSERT_TRUE(lbfgs.update(s_good, y_good));
+  ASSERT_TRUE(lbfgs.update(s_bad, y_bad));
+  const std::vector<int> fixed{0}, free{1, 2};
+  const Eigen::MatrixXd h = dense_bfgs_cut({s_good}, {y_good}, free);  // the bad pair skipped
+  Eigen::VectorXd hq = Eigen::Vector3d(5.0, 0.3, -0.7);
+  ASSERT_TRUE(lbfgs.apply_masked(hq, fixed, free));
+  const Eigen::Vector2d expected = h * Eigen::Vector2d(0.3, -0.7);
+  EXPECT_EQ(hq(0), 0.0);
+  EXPECT_NEAR(hq(1), expected(0), 1e-14);
+  EXPECT_NEAR(hq(2), expected(1), 1e-14);
+  // Cut to J = {0} neither pair has curvature: no direction.
+  Eigen::VectorXd q = Eigen::Vector3d(1.0, 2.0, 3.0);
+  lbfgs.reset();
+  ASSERT_TRUE(lbfgs.update(s_good, y_good));
+  EXPECT_FALSE(lbfgs.apply_masked(q, std::vector<int>{1, 2}, std::vector<int>{0}));
 }
 
 TEST(Lbfgs, CurvatureSafeguardSkipsPairsWithSmallOrNegativeCurvature) {

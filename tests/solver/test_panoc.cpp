@@ -12,6 +12,7 @@
 #include <cstdio>
 #include <limits>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "sidestep/solver/panoc.hpp"
@@ -79,18 +80,35 @@ bool in_box(const Eigen::VectorXd& z, const Eigen::VectorXd& lo, const Eigen::Ve
   return (z.array() >= lo.array()).all() && (z.array() <= hi.array()).all();
 }
 
-/// A long projected-gradient run with Armijo backtracking along the projection arc: the
-/// reference for boxed Rosenbrock (slow but simple and monotone).
-template <class F>
-Eigen::VectorXd projected_gradient_reference(const F& f, Eigen::VectorXd z,
+/// The Hessian of chained Rosenbrock (n x n, tridiagonal), for the Newton polish below.
+Eigen::MatrixXd rosenbrock_hessian(const Eigen::VectorXd& z) {
+  const Eigen::Index n = z.size();
+  Eigen::MatrixXd h = Eigen::MatrixXd::Zero(n, n);
+  for (Eigen::Index i = 0; i + 1 < n; ++i) {
+    h(i, i) += 1200.0 * z(i) * z(i) - 400.0 * z(i + 1) + 2.0;
+    h(i + 1, i + 1) += 200.0;
+    h(i, i + 1) -= 400.0 * z(i);
+    h(i + 1, i) -= 400.0 * z(i);
+  }
+  return h;
+}
+
+/// The reference for boxed Rosenbrock, independent of PANOC: a long projected-gradient run
+/// with Armijo backtracking along the projection arc (slow but simple and monotone) finds
+/// the active set, then Newton's method on the free variables (exact Hessian, bounds fixed)
+/// polishes the point to round-off. The polish is needed: near the minimiser the Armijo
+/// test compares decreases of phi far below eps |phi|, so projected gradient alone stalls
+/// at a fixed-point residual of about 1e-7 however long it runs.
+Eigen::VectorXd projected_gradient_reference(const Rosenbrock& f, Eigen::VectorXd z,
                                              const Eigen::VectorXd& lo,
                                              const Eigen::VectorXd& hi) {
   z = z.cwiseMax(lo).cwiseMin(hi);
-  Eigen::VectorXd g(z.size());
+  const Eigen::Index n = z.size();
+  Eigen::VectorXd g(n);
   double fz = f.cost_gradient(z, g);
   double step = 1.0;
-  for (int it = 0; it < 3'000'000; ++it) {
-    if ((z - (z - g).cwiseMax(lo).cwiseMin(hi)).lpNorm<Eigen::Infinity>() < 1e-13) break;
+  for (int it = 0; it < 20'000; ++it) {
+    if ((z - (z - g).cwiseMax(lo).cwiseMin(hi)).lpNorm<Eigen::Infinity>() < 1e-6) break;
     step *= 2.0;
     for (;;) {
       const Eigen::VectorXd trial = (z - step * g).cwiseMax(lo).cwiseMin(hi);
@@ -102,6 +120,26 @@ Eigen::VectorXd projected_gradient_reference(const F& f, Eigen::VectorXd z,
       step *= 0.5;
     }
     fz = f.cost_gradient(z, g);
+  }
+  // Active: at a bound with the gradient pushing out of the box. Free: the rest.
+  std::vector<Eigen::Index> free;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const bool active = (z(i) == hi(i) && g(i) < 0.0) || (z(i) == lo(i) && g(i) > 0.0);
+    if (!active) free.push_back(i);
+  }
+  const Eigen::Index nf = static_cast<Eigen::Index>(free.size());
+  for (int it = 0; it < 20 && nf > 0; ++it) {
+    const Eigen::MatrixXd h = rosenbrock_hessian(z);
+    Eigen::MatrixXd hff(nf, nf);
+    Eigen::VectorXd gf(nf);
+    for (Eigen::Index a = 0; a < nf; ++a) {
+      gf(a) = g(free[a]);
+      for (Eigen::Index b = 0; b < nf; ++b) hff(a, b) = h(free[a], free[b]);
+    }
+    const Eigen::VectorXd dz = hff.llt().solve(-gf);
+    for (Eigen::Index a = 0; a < nf; ++a) z(free[a]) += dz(a);
+    f.cost_gradient(z, g);
+    if (dz.lpNorm<Eigen::Infinity>() < 1e-15) break;
   }
   return z;
 }
@@ -209,6 +247,9 @@ TEST(Panoc, ConvergesOnRosenbrockWithBoxToLongProjectedGradientReference) {
   const Eigen::VectorXd hi = Eigen::VectorXd::Constant(n, 0.8);
   const Eigen::VectorXd start = Eigen::VectorXd::Zero(n);
   const Eigen::VectorXd reference = projected_gradient_reference(f, start, lo, hi);
+  // The reference is a KKT point: in the box (the polish kept its free variables inside),
+  // stationary to round-off.
+  ASSERT_TRUE(in_box(reference, lo, hi));
   ASSERT_LT(fixed_point_residual(f, reference, lo, hi, 1.0), 1e-12);
   // The box must really cut the unconstrained minimiser off.
   ASSERT_GT((reference - Eigen::VectorXd::Ones(n)).lpNorm<Eigen::Infinity>(), 0.1);
@@ -237,13 +278,17 @@ TEST(Panoc, ConvergesOnRosenbrockWithBoxToLongProjectedGradientReference) {
               stats.iterations, stats.residual, (z - reference).lpNorm<Eigen::Infinity>(), active);
 }
 
-TEST(Panoc, SolvesRandomStrictlyConvexBoxQpsToExactActiveSetSolution) {
+/// 20 random strictly convex box QPs (n = 6) against the exact active-set solution, with
+/// the given direction and, if `scaled`, a random diagonal scaling s in [0.1, 10].
+void solve_random_box_qps(bool structured, bool scaled) {
   std::mt19937 rng(2024);
   std::uniform_real_distribution<double> uniform(-1.0, 1.0);
   const int n = 6;
   int total_iterations = 0;
   double worst_error = 0.0;
-  PanocSolver solver(n, tight(1e-9));
+  PanocParams params = tight(1e-9);
+  params.structured = structured;
+  PanocSolver solver(n, params);
   for (int trial = 0; trial < 20; ++trial) {
     Quadratic qp;
     Eigen::MatrixXd m(n, n);
@@ -252,17 +297,25 @@ TEST(Panoc, SolvesRandomStrictlyConvexBoxQpsToExactActiveSetSolution) {
     }
     qp.q_matrix = m * m.transpose() + 0.1 * Eigen::MatrixXd::Identity(n, n);
     qp.q_vector = Eigen::VectorXd(n);
-    Eigen::VectorXd lo(n), hi(n);
+    Eigen::VectorXd lo(n), hi(n), scaling(n);
     for (int i = 0; i < n; ++i) {
       qp.q_vector(i) = 3.0 * uniform(rng);
       lo(i) = -0.55 + 0.45 * uniform(rng);  // in [-1, -0.1]
       hi(i) = 0.55 + 0.45 * uniform(rng);   // in [0.1, 1]
+      scaling(i) = std::pow(10.0, uniform(rng));
+    }
+    if (scaled) {
+      solver.set_scaling(scaling);
+    } else {
+      solver.clear_scaling();
     }
     const Eigen::VectorXd exact = box_qp_by_enumeration(qp, lo, hi);
     Eigen::VectorXd z = Eigen::VectorXd::Zero(n);
     const PanocStats stats = solver.solve(qp, lo, hi, z);
     ASSERT_EQ(stats.status, SolverStatus::Converged) << "trial " << trial;
     EXPECT_TRUE(in_box(z, lo, hi));
+    // With a scaling too, the residual of z recomputed with the reported step is within
+    // the tolerance (the solver's criterion bounds it).
     EXPECT_LE(fixed_point_residual(qp, z, lo, hi, stats.step_size), 1e-9);
     // Error bound of a strongly convex problem: ||z - z*|| <= residual (1 + gamma L) / (gamma mu)
     // roughly; with mu >= 0.1 and gamma L = 0.95 this is < 1e-6 for a 1e-9 residual.
@@ -282,8 +335,60 @@ TEST(Panoc, SolvesRandomStrictlyConvexBoxQpsToExactActiveSetSolution) {
     }
     total_iterations += stats.iterations;
   }
-  std::printf("[ panoc ] 20 box QPs n=6: %.1f iterations on average, worst |z - z*| %.2e\n",
+  std::printf("[ panoc ] 20 box QPs n=6 (%s%s): %.1f iterations on average, worst |z - z*| %.2e\n",
+              structured ? "structured" : "plain", scaled ? ", scaled" : "",
               total_iterations / 20.0, worst_error);
+}
+
+TEST(Panoc, SolvesRandomStrictlyConvexBoxQpsToExactActiveSetSolution) {
+  solve_random_box_qps(/*structured=*/true, /*scaled=*/false);
+}
+
+TEST(Panoc, PlainLbfgsDirectionSolvesRandomBoxQpsToExactActiveSetSolution) {
+  solve_random_box_qps(/*structured=*/false, /*scaled=*/false);
+}
+
+TEST(Panoc, ScaledSolveReachesExactBoxQpSolutionWithResidualOfUnscaledZ) {
+  solve_random_box_qps(/*structured=*/true, /*scaled=*/true);
+  solve_random_box_qps(/*structured=*/false, /*scaled=*/true);
+}
+
+TEST(Panoc, ScaledSolveOfBadlyScaledRosenbrockConvergesToKnownMinimiser) {
+  // phi(w) = rosenbrock(w ./ d) has its minimiser at d; scaling by s = d undoes it exactly.
+  const int n = 10;
+  const Rosenbrock f;
+  Eigen::VectorXd d(n);
+  for (int i = 0; i < n; ++i) d(i) = std::pow(10.0, (i % 5) - 2.0);  // 1e-2 .. 1e2
+  struct Stretched {
+    const Rosenbrock& f;
+    const Eigen::VectorXd& d;
+    double cost(ConstVectorRef z) const { return f.cost(z.cwiseQuotient(d)); }
+    double cost_gradient(ConstVectorRef z, VectorRef grad) const {
+      const double value = f.cost_gradient(z.cwiseQuotient(d), grad);
+      grad = grad.cwiseQuotient(d);
+      return value;
+    }
+  } stretched{f, d};
+  const Eigen::VectorXd lo = Eigen::VectorXd::Constant(n, -kInf);
+  const Eigen::VectorXd hi = Eigen::VectorXd::Constant(n, kInf);
+  Eigen::VectorXd z = rosenbrock_start(n).cwiseProduct(d);
+  PanocSolver solver(n, tight(1e-10));
+  solver.set_scaling(d);
+  const PanocStats stats = solver.solve(stretched, lo, hi, z);
+  ASSERT_EQ(stats.status, SolverStatus::Converged);
+  EXPECT_LE(fixed_point_residual(stretched, z, lo, hi, stats.step_size), 1e-10);
+  EXPECT_LT((z.cwiseQuotient(d) - Eigen::VectorXd::Ones(n)).lpNorm<Eigen::Infinity>(), 1e-8);
+  // Without the scaling the stretched problem (curvatures 1e-4 .. 1e4 times Rosenbrock's)
+  // is far harder.
+  Eigen::VectorXd z_unscaled = rosenbrock_start(n).cwiseProduct(d);
+  const PanocStats unscaled =
+      PanocSolver(n, tight(1e-10, 20 * stats.iterations)).solve(stretched, lo, hi, z_unscaled);
+  EXPECT_GT(unscaled.iterations, 5 * stats.iterations);
+  std::printf("[ panoc ] stretched rosenbrock n=10: %d iterations scaled, %d unscaled (%s)\n",
+              stats.iterations, unscaled.iterations,
+              std::string(to_string(unscaled.status)).c_str());
+  EXPECT_THROW(solver.set_scaling(Eigen::VectorXd::Zero(n)), std::invalid_argument);
+  EXPECT_THROW(solver.set_scaling(Eigen::VectorXd::Ones(n + 1)), std::invalid_argument);
 }
 
 TEST(Panoc, LbfgsDirectionsNeedFarFewerIterationsThanProjectedGradient) {

@@ -15,6 +15,15 @@
 //      penalty_factor (capped at max_penalty).
 // An inner solve that stops on its budget or clock ends the outer loop without touching y
 // (a half-solved inner problem gives poor multipliers, and y is the next call's warm start).
+// An inner solve that returns at its start (0 iterations: a warm start already met eps_k)
+// only tightens eps: z did not move, so the round says nothing about (y, rho), and
+// comparing the next round's violation with its (the previous problem's) would grow rho for
+// nothing. Rounds after the first keep PANOC's L-BFGS pairs (PanocWarmStart): psi changed
+// only through y and rho.
+//
+// A problem may precondition the inner solves: if it has `bool variable_scaling(VectorRef s)
+// const`, each solve passes the s it writes to PanocSolver::set_scaling (when it returns
+// true; s must be finite and > 0, or it is ignored).
 //
 // y and rho are state: the next solve() starts from them (reset() forgets them). An MPC may
 // shift them by a stage through multipliers(). With m == 0 a solve is one PANOC solve.
@@ -141,6 +150,7 @@ class AlmSolver {
     }
     panoc_ = PanocSolver(num_variables, params_.inner);
     multipliers_.setZero(max_constraints);
+    scaling_.setOnes(num_variables);
     constraint_values_.setZero(max_constraints);
     num_multipliers_ = max_constraints;
     penalty_ = params_.initial_penalty;
@@ -212,6 +222,7 @@ class AlmSolver {
   PanocSolver panoc_;
   Eigen::VectorXd multipliers_;        // max_constraints: y (the first num_multipliers_ used)
   Eigen::VectorXd constraint_values_;  // max_constraints: c(z)
+  Eigen::VectorXd scaling_;            // n: the problem's variable scaling, if it has one
   int num_multipliers_ = 0;            // m of the last solve (or set_multipliers)
   double penalty_ = 1.0;               // rho
 };
@@ -242,6 +253,18 @@ AlmStats AlmSolver<P>::solve(const P& problem, VectorRef z) {
   if (m > num_multipliers_) multipliers_.segment(num_multipliers_, m - num_multipliers_).setZero();
   num_multipliers_ = m;
 
+  if constexpr (requires(const P& q, VectorRef out) {
+                  { q.variable_scaling(out) } -> std::convertible_to<bool>;
+                }) {
+    // The problem's preconditioner for PANOC (a bad one is ignored: solve() never throws).
+    if (scaling_.size() != n) scaling_.resize(n);
+    if (problem.variable_scaling(scaling_) && scaling_.allFinite() &&
+        (scaling_.array() > 0.0).all()) {
+      panoc_.set_scaling(scaling_);
+    } else {
+      panoc_.clear_scaling();
+    }
+  }
   const ConstVectorRef lower = problem.lower_bounds();
   const ConstVectorRef upper = problem.upper_bounds();
   auto y = multipliers_.head(m);
@@ -258,9 +281,12 @@ AlmStats AlmSolver<P>::solve(const P& problem, VectorRef z) {
     if (remaining_iterations <= 0 && outer > 0) return finish(SolverStatus::MaxIterations);
 
     const AugmentedObjective objective{problem, y, penalty_};
+    // Later rounds keep the L-BFGS pairs: psi changed only through y and rho.
+    PanocWarmStart warm;
+    warm.keep_lbfgs = outer > 0;
     const PanocStats inner = panoc_.solve(
         objective, lower, upper, z,
-        PanocLimits{inner_tolerance, std::max(remaining_iterations, 0), remaining_time});
+        PanocLimits{inner_tolerance, std::max(remaining_iterations, 0), remaining_time}, warm);
     ++stats.outer_iterations;
     stats.inner_iterations += inner.iterations;
     stats.residual = inner.residual;
@@ -275,6 +301,15 @@ AlmStats AlmSolver<P>::solve(const P& problem, VectorRef z) {
     stats.constraint_violation =
         m == 0 ? 0.0 : c.cwiseMax(-y / penalty_).template lpNorm<Eigen::Infinity>();
     if (inner.status != SolverStatus::Converged) return finish(inner.status);
+
+    if (inner.iterations == 0 && inner_tolerance > params_.tolerance) {
+      // The start already met eps_k (a warm start): z did not move, so this round says
+      // nothing about (y, rho). Tighten eps and solve again, leaving y and the violation
+      // the penalty rule compares with untouched.
+      inner_tolerance =
+          std::max(params_.tolerance, params_.inner_tolerance_factor * inner_tolerance);
+      continue;
+    }
 
     y = (y + penalty_ * c).cwiseMax(0.0).cwiseMin(params_.max_multiplier);
     if (inner.residual <= params_.tolerance &&

@@ -13,7 +13,7 @@
 //      while it fails, doubles L and halves gamma = 0.95 / L (L starts from a finite
 //      difference of the gradient at the initial point);
 //   2. stops when ||r||_inf / gamma <= tolerance (OpEn's criterion) and z is in the box;
-//   3. takes the L-BFGS direction d = -H r (H from pairs s = z+ - z, y = r(z+) - r(z));
+//   3. takes a quasi-Newton direction d (below);
 //   4. tries z+ = z - (1 - tau) r + tau d for tau = 1, 1/2, ... until
 //      FBE(z+) <= FBE(z) - sigma ||r||^2, sigma = (1 - gamma L) / (4 gamma); after
 //      max_line_search trials it takes tau = 0, the plain forward-backward step z+ = zbar,
@@ -21,16 +21,45 @@
 // An iteration costs one gradient per trial plus one cost (phi(zbar+)); the accepted
 // trial's gradient is the next iterate's.
 //
+// The direction (PanocParams::structured, default on):
+// - structured (alpaqa's structured PANOC, Pas et al. 2022): J, the free variables, are
+//   those whose forward step z - gamma grad stays strictly inside the box. On the others d
+//   is the projected step -r; on J it is the L-BFGS step -H_J grad_J, H_J from pairs
+//   s = z+ - z, y = grad(z+) - grad(z) cut to J (Lbfgs::apply_masked). Gradient pairs stay
+//   valid when gamma changes, so an L doubling keeps them. With saturated inputs (a
+//   bang-bang MPC plan) this is what makes the quasi-Newton step useful: the plain one
+//   below spends its curvature pairs on the kinks of P.
+// - plain (the CDC 2017 paper): d = -H r with pairs s = z+ - z, y = r(z+) - r(z), reset
+//   when gamma changes.
+// Either way the trial points are kept in the box: d is replaced by P(z + d) - z, so that
+//   z+ is a convex combination of zbar and P(z + d). An iterate outside the box is never
+//   better (its FBE pays ||r||^2 / (2 gamma) for the distance) and a long quasi-Newton step
+//   out of it, common on flat problems, otherwise costs a cascade of halvings and L
+//   doublings. Near a solution whose active set is identified P(z + d) = z + d, so the
+//   local behaviour is the unprojected one.
+//
+// Variable scaling (set_scaling): with a diagonal s > 0 the solver works on w = z ./ s,
+// i.e. phi_w(w) = phi(s .* w) over the box lo ./ s <= w <= hi ./ s: a diagonal
+// preconditioner (the forward step of z becomes z - gamma s.^2 .* grad). The stopping
+// criterion stays that of z: per component |z_i - zbar_i| / (gamma s_i^2), the residual of
+// z with the component's own step gamma s_i^2, which bounds the residual of z with the
+// single step gamma max_i s_i^2 reported in PanocStats::step_size (||x - P(x - t g)|| / t
+// does not increase with t). A free component contributes |d phi / d z_i| either way.
+//
 // Header-only: generic over the objective type (no virtual calls). Workspaces are sized
 // in the constructor (or resize); solve() allocates nothing and never throws.
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <concepts>
+#include <cstddef>
 #include <limits>
+#include <span>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "sidestep/solver/lbfgs.hpp"
 #include "sidestep/solver/problem.hpp"
@@ -72,6 +101,9 @@ struct PanocParams {
   /// Relative slack of the quadratic upper bound check, against round-off (>= 0):
   /// the bound is accepted when violated by at most this times |phi(z)|.
   double upper_bound_tolerance = 1e-12;
+  /// Structured L-BFGS direction (quasi-Newton on the free variables, gradient pairs);
+  /// false: the plain direction -H r on residual pairs. See the file comment.
+  bool structured = true;
 };
 
 /// Throws std::invalid_argument naming the first bad field.
@@ -107,6 +139,16 @@ struct PanocLimits {
   double time_limit = std::numeric_limits<double>::infinity();  ///< [s]
 };
 
+/// What a solve may take over from the previous one, for an outer loop solving a sequence
+/// of nearby problems (the ALM's rounds).
+struct PanocWarmStart {
+  /// Keep the L-BFGS pairs of the previous solve, as curvature information about a nearby
+  /// objective (only with the structured direction, whose gradient pairs do not depend on
+  /// gamma; the previous solve must have had the same n and scaling). The curvature
+  /// safeguard still holds for every pair, so H stays positive definite.
+  bool keep_lbfgs = false;
+};
+
 struct PanocStats {
   /// Converged: the returned z is in the box and its residual is <= tolerance.
   /// MaxIterations / TimeLimit: the returned z is the forward-backward point zbar of the
@@ -115,12 +157,16 @@ struct PanocStats {
   /// (it may lie outside the box). Infeasible: lo > hi somewhere (or a size mismatch).
   SolverStatus status = SolverStatus::MaxIterations;
   int iterations = 0;  ///< accepted steps
-  /// ||z - zbar||_inf / gamma at the last iterate (the returned z when Converged).
+  /// ||z - zbar||_inf / gamma at the last iterate (the returned z when Converged); when
+  /// scaled, max_i |z_i - zbar_i| / (gamma s_i^2) (file comment).
   double residual = std::numeric_limits<double>::infinity();
   double cost = std::numeric_limits<double>::quiet_NaN();  ///< phi at the returned z
   double elapsed = 0.0;                                    ///< wall time of the solve [s]
-  double lipschitz = 0.0;  ///< final estimate L of the gradient's Lipschitz constant
-  double step_size = 0.0;  ///< final gamma = step_size_factor / L
+  /// Final estimate L of the gradient's Lipschitz constant (of phi_w when scaled).
+  double lipschitz = 0.0;
+  /// Final gamma = step_size_factor / L; times max_i s_i^2 when scaled, so that the
+  /// residual of the returned z recomputed with this step is at most `residual`.
+  double step_size = 0.0;
   int lbfgs_rejected = 0;  ///< pairs skipped by the curvature safeguard
   int line_search_backtracks = 0;    ///< tau halvings over the solve
   int forward_backward_steps = 0;    ///< iterations that took the tau = 0 step
@@ -142,17 +188,22 @@ class PanocSolver {
     resize(num_variables);
   }
 
-  /// Sizes every workspace (allocates). Throws std::invalid_argument if n < 0.
+  /// Sizes every workspace (allocates). Throws std::invalid_argument if n < 0. Clears the
+  /// scaling.
   void resize(int num_variables) {
     if (num_variables < 0) {
       throw std::invalid_argument("PanocSolver: num_variables must be >= 0 (got " +
                                   std::to_string(num_variables) + ")");
     }
-    for (Eigen::VectorXd* v : {&z_, &grad_, &zbar_, &residual_, &z_prev_, &residual_prev_,
-                               &direction_, &z_trial_, &grad_trial_, &zbar_trial_,
-                               &residual_trial_, &lbfgs_s_, &lbfgs_y_}) {
+    for (Eigen::VectorXd* v :
+         {&z_, &grad_, &zbar_, &residual_, &z_prev_, &grad_prev_, &residual_prev_, &direction_,
+          &z_trial_, &grad_trial_, &zbar_trial_, &residual_trial_, &lbfgs_s_, &lbfgs_y_,
+          &scale_, &z_work_, &lower_w_, &upper_w_}) {
       v->setZero(num_variables);
     }
+    fixed_.assign(static_cast<std::size_t>(num_variables), 0);
+    free_.assign(static_cast<std::size_t>(num_variables), 0);
+    scaled_ = false;
     lbfgs_.resize(num_variables, params_.lbfgs_memory);
     lbfgs_.set_curvature_epsilon(params_.lbfgs_curvature_epsilon);
   }
@@ -168,6 +219,19 @@ class PanocSolver {
     resize(num_variables());
   }
 
+  /// The diagonal variable scaling s (n, finite, > 0) of the next solves (see the file
+  /// comment). Allocation-free. Throws std::invalid_argument on a bad size or entry.
+  void set_scaling(ConstVectorRef scaling) {
+    if (scaling.size() != z_.size() || !scaling.allFinite() || !(scaling.array() > 0.0).all()) {
+      throw std::invalid_argument("PanocSolver::set_scaling: need n finite entries > 0");
+    }
+    scale_ = scaling;
+    scaled_ = true;
+  }
+  /// Back to s = 1.
+  void clear_scaling() { scaled_ = false; }
+  bool scaled() const { return scaled_; }
+
   /// Minimises phi over [lower, upper] from z (n, in/out) with the stopping criteria of
   /// params(). See PanocStats for what z holds on return.
   template <PanocObjective F>
@@ -177,34 +241,45 @@ class PanocSolver {
   }
 
   /// As above with the stopping criteria of `limits`. If z.size() differs from
-  /// num_variables() the workspaces are resized first (that solve allocates).
+  /// num_variables() the workspaces are resized first (that solve allocates, and runs
+  /// unscaled).
   template <PanocObjective F>
   PanocStats solve(const F& objective, ConstVectorRef lower, ConstVectorRef upper, VectorRef z,
-                   const PanocLimits& limits);
+                   const PanocLimits& limits, const PanocWarmStart& warm = {});
 
  private:
   PanocParams params_;
   Lbfgs lbfgs_;
-  // Every vector is n. The *_trial_ vectors hold a line-search candidate; accepting it swaps
-  // them with the iterate's (a pointer swap, no copy, no allocation).
+  // Every vector is n, in the solver's variables w = z ./ s (w = z unscaled). The *_trial_
+  // vectors hold a line-search candidate; accepting it swaps them with the iterate's (a
+  // pointer swap, no copy, no allocation).
   Eigen::VectorXd z_;              // iterate
   Eigen::VectorXd grad_;           // grad phi(z)
   Eigen::VectorXd zbar_;           // P(z - gamma grad)
   Eigen::VectorXd residual_;       // r = z - zbar (OpEn's gamma * fpr)
   Eigen::VectorXd z_prev_;         // previous iterate
+  Eigen::VectorXd grad_prev_;      // its gradient
   Eigen::VectorXd residual_prev_;  // its r
-  Eigen::VectorXd direction_;      // d = -H r
+  Eigen::VectorXd direction_;      // d
   Eigen::VectorXd z_trial_;
   Eigen::VectorXd grad_trial_;
   Eigen::VectorXd zbar_trial_;
   Eigen::VectorXd residual_trial_;
   Eigen::VectorXd lbfgs_s_;  // z - z_prev
-  Eigen::VectorXd lbfgs_y_;  // r - r_prev
+  Eigen::VectorXd lbfgs_y_;  // grad - grad_prev (structured) or r - r_prev
+  Eigen::VectorXd scale_;    // s
+  Eigen::VectorXd z_work_;   // s .* w, the point handed to the objective
+  Eigen::VectorXd lower_w_;  // lo ./ s
+  Eigen::VectorXd upper_w_;  // hi ./ s
+  std::vector<int> fixed_;   // n capacity: indices off J (structured direction)
+  std::vector<int> free_;    // n capacity: indices in J
+  bool scaled_ = false;
 };
 
 template <PanocObjective F>
 PanocStats PanocSolver::solve(const F& objective, ConstVectorRef lower, ConstVectorRef upper,
-                              VectorRef z, const PanocLimits& limits) {
+                              VectorRef z, const PanocLimits& limits,
+                              const PanocWarmStart& warm) {
   const Clock::time_point start = Clock::now();
   auto elapsed = [&start] { return std::chrono::duration<double>(Clock::now() - start).count(); };
   PanocStats stats;
@@ -220,23 +295,64 @@ PanocStats PanocSolver::solve(const F& objective, ConstVectorRef lower, ConstVec
   }
   if (!z.allFinite()) return finish(SolverStatus::NotFinite);
   if (n != z_.size()) resize(static_cast<int>(n));
-  lbfgs_.reset();
+  if (!(warm.keep_lbfgs && params_.structured)) lbfgs_.reset();
+
+  // ---- the solver's variables w = z ./ s and box lo ./ s <= w <= hi ./ s ----
+  const bool scaled = scaled_;
+  if (scaled) {
+    lower_w_ = lower.cwiseQuotient(scale_);
+    upper_w_ = upper.cwiseQuotient(scale_);
+  }
+  const ConstVectorRef lo = scaled ? ConstVectorRef(lower_w_) : lower;
+  const ConstVectorRef hi = scaled ? ConstVectorRef(upper_w_) : upper;
+  // Writes the z of w. In the box, s .* (lo ./ s) may miss lo by an ulp: `clip` puts it back.
+  auto output = [&](const Eigen::VectorXd& w, bool clip) {
+    if (!scaled) {
+      z = w;
+    } else if (clip) {
+      z = w.cwiseProduct(scale_).cwiseMax(lower).cwiseMin(upper);
+    } else {
+      z = w.cwiseProduct(scale_);
+    }
+  };
+  // The stopping criterion of z (file comment): |r_i| / (gamma s_i) in w.
+  auto criterion = [&](const Eigen::VectorXd& r, double step) {
+    return (scaled ? r.cwiseQuotient(scale_).lpNorm<Eigen::Infinity>()
+                   : r.lpNorm<Eigen::Infinity>()) /
+           step;
+  };
+  const double step_scale = scaled ? scale_.cwiseAbs2().maxCoeff() : 1.0;
 
   auto is_finite = [](double value) { return std::isfinite(value); };
   auto cost_gradient = [&](const Eigen::VectorXd& point, Eigen::VectorXd& gradient) {
     ++stats.gradient_evaluations;
-    const double value = objective.cost_gradient(point, gradient);
+    double value;
+    if (scaled) {
+      z_work_ = point.cwiseProduct(scale_);
+      value = objective.cost_gradient(z_work_, gradient);
+      gradient.array() *= scale_.array();
+    } else {
+      value = objective.cost_gradient(point, gradient);
+    }
     return (is_finite(value) && gradient.allFinite())
                ? value
                : std::numeric_limits<double>::quiet_NaN();
   };
   auto cost = [&](const Eigen::VectorXd& point) {
     ++stats.cost_evaluations;
+    if (scaled) {
+      z_work_ = point.cwiseProduct(scale_);
+      return static_cast<double>(objective.cost(z_work_));
+    }
     return static_cast<double>(objective.cost(point));
   };
 
   // ---- the initial point and the Lipschitz estimate ----
-  z_ = z;
+  if (scaled) {
+    z_ = z.cwiseQuotient(scale_);
+  } else {
+    z_ = z;
+  }
   double cost_z = cost_gradient(z_, grad_);
   if (!is_finite(cost_z)) return finish(SolverStatus::NotFinite);
 
@@ -255,17 +371,19 @@ PanocStats PanocSolver::solve(const F& objective, ConstVectorRef lower, ConstVec
 
   auto forward_backward = [&](const Eigen::VectorXd& point, const Eigen::VectorXd& gradient,
                               Eigen::VectorXd& fb_point, Eigen::VectorXd& fb_residual) {
-    fb_point = (point - gamma * gradient).cwiseMax(lower).cwiseMin(upper);
+    fb_point = (point - gamma * gradient).cwiseMax(lo).cwiseMin(hi);
     fb_residual = point - fb_point;
   };
   forward_backward(z_, grad_, zbar_, residual_);
   double cost_zbar = cost(zbar_);
 
-  bool have_previous = false;  // z_prev_, residual_prev_ valid for the current gamma
+  // z_prev_ and grad_prev_ (structured) or residual_prev_ (plain, for the current gamma)
+  // hold the previous iterate's.
+  bool have_previous = false;
   auto record = [&](double residual_norm) {
     stats.residual = residual_norm;
     stats.lipschitz = lipschitz;
-    stats.step_size = gamma;
+    stats.step_size = gamma * step_scale;
   };
 
   for (int iteration = 0;; ++iteration) {
@@ -273,8 +391,8 @@ PanocStats PanocSolver::solve(const F& objective, ConstVectorRef lower, ConstVec
     constexpr int kMaxDoublings = 64;  // a factor 2^64: only a broken phi gets there
     for (int doubling = 0; doubling < kMaxDoublings; ++doubling) {
       if (!is_finite(cost_zbar)) {
-        record(residual_.lpNorm<Eigen::Infinity>() / gamma);
-        z = z_;
+        record(criterion(residual_, gamma));
+        output(z_, false);
         stats.cost = cost_z;
         return finish(SolverStatus::NotFinite);
       }
@@ -285,25 +403,26 @@ PanocStats PanocSolver::solve(const F& objective, ConstVectorRef lower, ConstVec
       lipschitz *= 2.0;
       gamma *= 0.5;
       ++stats.lipschitz_updates;
-      // The pairs measured r with the old gamma: they no longer describe the residual map.
-      lbfgs_.reset();
-      have_previous = false;
+      if (!params_.structured) {
+        // Residual pairs measured r with the old gamma: they no longer describe the map.
+        lbfgs_.reset();
+        have_previous = false;
+      }
       forward_backward(z_, grad_, zbar_, residual_);
       cost_zbar = cost(zbar_);
     }
 
     // ---- 2. stopping criteria ----
-    const double residual_norm = residual_.lpNorm<Eigen::Infinity>() / gamma;
+    const double residual_norm = criterion(residual_, gamma);
     record(residual_norm);
     const bool small_residual = residual_norm <= limits.tolerance;
-    if (small_residual && (z_.array() >= lower.array()).all() &&
-        (z_.array() <= upper.array()).all()) {
-      z = z_;
+    if (small_residual && (z_.array() >= lo.array()).all() && (z_.array() <= hi.array()).all()) {
+      output(z_, true);
       stats.cost = cost_z;
       return finish(SolverStatus::Converged);
     }
     if (iteration >= limits.max_iterations || elapsed() >= limits.time_limit) {
-      z = zbar_;
+      output(zbar_, true);
       stats.cost = cost_zbar;
       return finish(iteration >= limits.max_iterations ? SolverStatus::MaxIterations
                                                        : SolverStatus::TimeLimit);
@@ -312,19 +431,45 @@ PanocStats PanocSolver::solve(const F& objective, ConstVectorRef lower, ConstVec
     const double residual_sq = residual_.squaredNorm();
     const double fbe = cost_z - grad_.dot(residual_) + residual_sq / (2.0 * gamma);
 
-    // ---- 3. L-BFGS direction ----
+    // ---- 3. the direction ----
     if (have_previous) {
       lbfgs_s_ = z_ - z_prev_;
-      lbfgs_y_ = residual_ - residual_prev_;
+      if (params_.structured) {
+        lbfgs_y_ = grad_ - grad_prev_;
+      } else {
+        lbfgs_y_ = residual_ - residual_prev_;
+      }
       if (!lbfgs_.update(lbfgs_s_, lbfgs_y_)) ++stats.lbfgs_rejected;
     }
     // With no pair H = I and every tau gives zbar; with a small residual the iterate is
     // outside the box and one projected step lands inside.
     bool use_direction = lbfgs_.num_pairs() > 0 && !small_residual;
-    if (use_direction) {
+    if (use_direction && params_.structured) {
+      std::size_t num_fixed = 0, num_free = 0;
+      for (Eigen::Index i = 0; i < n; ++i) {
+        const double forward = z_(i) - gamma * grad_(i);
+        if (forward > lo(i) && forward < hi(i)) {
+          free_[num_free++] = static_cast<int>(i);
+        } else {
+          fixed_[num_fixed++] = static_cast<int>(i);
+        }
+      }
+      const std::span<const int> fixed(fixed_.data(), num_fixed);
+      direction_ = grad_;
+      use_direction =
+          lbfgs_.apply_masked(direction_, fixed, std::span<const int>(free_.data(), num_free));
+      if (use_direction) {
+        direction_ = -direction_;                      // -H_J grad_J on J
+        for (const int i : fixed) direction_(i) = -residual_(i);  // the projected step off J
+      }
+    } else if (use_direction) {
       direction_ = residual_;
       lbfgs_.apply(direction_);
       direction_ = -direction_;
+    }
+    if (use_direction) {
+      // Keep the trial points in the box (file comment).
+      direction_ = (z_ + direction_).cwiseMax(lo).cwiseMin(hi) - z_;
       if (!direction_.allFinite()) {
         lbfgs_.reset();
         use_direction = false;
@@ -357,7 +502,7 @@ PanocStats PanocSolver::solve(const F& objective, ConstVectorRef lower, ConstVec
       z_trial_ = zbar_;
       cost_trial = cost_gradient(z_trial_, grad_trial_);
       if (!is_finite(cost_trial)) {
-        z = z_;
+        output(z_, false);
         stats.cost = cost_z;
         return finish(SolverStatus::NotFinite);
       }
@@ -369,6 +514,7 @@ PanocStats PanocSolver::solve(const F& objective, ConstVectorRef lower, ConstVec
     z_.swap(z_trial_);
     residual_prev_.swap(residual_);
     residual_.swap(residual_trial_);
+    grad_prev_.swap(grad_);
     grad_.swap(grad_trial_);
     zbar_.swap(zbar_trial_);
     cost_z = cost_trial;
