@@ -5,11 +5,25 @@
 //             + qN ||p_N - p*||^2 + qvN ||v_N||^2
 //   s.t.      x_{k+1} = A x_k + B u_k,  u_min <= u_k <= u_max
 //
-// exactly (BoxLqSolver: projected Newton with Riccati steps, exact active-set termination),
-// warm-started from the previous solution shifted by one stage. In the solver's 1/2 form
-// Q = 2 diag(qp I, qv I), R = 2 r I, Q_N = 2 diag(qN I, qvN I), q = -2 qp [p*; 0],
-// q_N = -2 qN [p*; 0], r = 0 (u_ref = 0 for this model); the constant is dropped.
-// With r = 0 the solver adds kBoxLqInputRegularisation to R (see box_lq.hpp).
+// exactly (to a KKT residual of 1e-10) at every step, warm-started from the previous
+// solution shifted by one stage. In the solver's 1/2 form Q = 2 diag(qp I, qv I),
+// R = 2 r I, Q_N = 2 diag(qN I, qvN I), q = -2 qp [p*; 0], q_N = -2 qN [p*; 0], r = 0
+// (u_ref = 0 for this model); the constant is dropped. With r = 0 the solver adds
+// kBoxLqInputRegularisation to R (see box_lq.hpp).
+//
+// Why this QP method (BoxLqSolver: an active-set method whose steps are Riccati sweeps,
+// with projected-Newton steps that change many bounds at once; box_lq.hpp says more):
+// - The QP has a stage-wise (banded) structure and only box constraints on the inputs.
+//   Eliminating the states leaves a box-constrained QP in the inputs alone, so every
+//   iterate is feasible and the bounds hold exactly, even for a solve cut short.
+// - Each step is one Riccati recursion over the free inputs, O(N (nx^3 + nu^3)): linear in
+//   the horizon, where a condensed dense QP costs O((N nu)^3) per factorisation and a
+//   sparse interior-point or ADMM method (OSQP) reaches the answer only to a tolerance
+//   after tens of iterations. An active-set method ends at the exact optimum (the KKT
+//   residual is rounding), which the tests check to 1e-8.
+// - The closed loop changes the active set slowly, and the shifted previous solution
+//   brings it along: a step typically takes one or two Riccati sweeps, and the solver's
+//   cached factorisation is reused for the stages whose free set did not change.
 
 #include <Eigen/Core>
 #include <vector>
@@ -30,7 +44,7 @@ struct LinearMpcParams {
   Eigen::Vector3d input_min{-0.7349, -1.9760, -0.0755};  ///< u_min (m/s^2), the seed's
   Eigen::Vector3d input_max{0.7349, 1.9760, 0.0755};     ///< u_max (m/s^2), >= u_min
   double tolerance = 1e-10;   ///< KKT residual (see BoxLqParams), finite and >= 0
-  int max_iterations = 100;   ///< Newton steps per solve, >= 1
+  int max_iterations = 500;   ///< solver iterations per solve, >= 1 (see BoxLqParams)
 };
 
 class LinearMpc {

@@ -6,23 +6,37 @@
 //             + 1/2 x_N'Q_N x_N + q_N'x_N
 //   s.t.      x_{k+1} = A x_k + B u_k,   x_0 given,   u_min <= u_k <= u_max.
 //
-// Method: a primal projected-Newton method on the inputs alone (Bertsekas 1982, in the
-// form of Tassa, Mansard and Todorov's boxQP, 2014) whose Newton step is a Riccati sweep.
-// Why this one:
+// Method: a primal active-set method on the inputs alone whose steps are Riccati sweeps,
+// accelerated by projected-Newton steps (Bertsekas 1982; the boxQP of Tassa, Mansard and
+// Todorov 2014) that change many bounds at once. Why this one:
 // - With the states eliminated by the dynamics the feasible set is a box, so projection is
 //   exact and every iterate is feasible: a solve cut short still returns usable inputs.
-// - The Newton step on the current face (components at a bound with the gradient pushing
-//   outwards held fixed, the rest free) is an equality-constrained LQ problem, solved by
-//   one Riccati recursion over the free components of each stage: O(N (nx^3 + nu^3)) per
-//   iteration instead of the O((N nu)^3) of a condensed dense QP (N = 50, nu = 3 would
-//   mean factorising a 150 x 150 Hessian at every active-set change).
-// - The projected line search moves many components onto or off their bounds in one
-//   iteration (a classical active-set method changes one per iteration), so a cold start
-//   with whole stretches of saturated inputs takes a handful of iterations and a shifted
-//   warm start usually one.
+// - The Newton step on the current face (the held components fixed on their bounds, the
+//   rest free) is an equality-constrained LQ problem, solved by one Riccati recursion over
+//   the free components of each stage: O(N (nx^3 + nu^3)) per iteration instead of the
+//   O((N nu)^3) of a condensed dense QP (N = 50, nu = 3 would mean factorising a 150 x 150
+//   Hessian at every active-set change). It is computed from the gradient at the iterate
+//   (an LQ problem in the step), so a second step refines the first's rounding.
+// - Each iteration computes the Newton step d on the face and, if u + d leaves the box,
+//   chooses between two steps along it:
+//   (a) the best point of the projection arc P(u + beta d), beta = 1, 1/2, ..., which moves
+//       every component that leaves the box onto its bound at once (a cold start with
+//       stretches of saturated inputs then takes a handful of iterations, a shifted warm
+//       start usually one or two), and
+//   (b) the classical active-set step u + alpha d to the first bound met (alpha < 1),
+//       which holds that component from then on. f is convex along d with its minimum at
+//       alpha = 1, so (b) always decreases f.
+//   (a) is taken only when it decreases f more than (b). The projected Newton method alone
+//   is not robust: on ill-conditioned instances the projection bends the arc so much that
+//   only tiny steps decrease f, and it crawls towards the iteration limit (random
+//   instances ended there with KKT residuals of 1e-4..1e2). Step (b) cannot crawl: it
+//   reaches the face minimiser or puts a component exactly on its bound and holds it,
+//   and components are released only at a face minimiser (or after a step (a)), which is
+//   the finitely terminating primal active-set method. Every iteration gains at least
+//   what (b) gains; on those instances the solver now converges in at most ~50 iterations.
 // - It terminates exactly: once the face is right, the full Newton step lands on the
-//   minimiser of that face; if every held component still has a multiplier of the right
-//   sign, the point satisfies the KKT conditions exactly (to rounding) and the solve ends.
+//   minimiser of that face; if every held component has a multiplier of the right sign,
+//   the point satisfies the KKT conditions exactly (to rounding) and the solve ends.
 // - The Riccati factorisation depends only on which components are free at each stage,
 //   not on x_0, the linear terms or the bound values. It is cached stage by stage (stage k
 //   is reused while the free sets of stages k..N-1 are unchanged), across iterations and
@@ -55,16 +69,22 @@ inline constexpr double kBoxLqInputRegularisation = 1e-9;
 
 struct BoxLqParams {
   /// Stop when ||u - P(u - grad f(u))||_inf <= tolerance (the projected-gradient KKT
-  /// residual, in units of the cost per unit input). The exact active-set check may stop
-  /// the solve earlier, with a residual at rounding level.
+  /// residual, in units of the cost per unit input). The exact active-set check also stops
+  /// the solve (Converged) at the optimal face when one refinement step cannot halve the
+  /// residual: that residual is the rounding floor, ~eps ||H|| |u| for the condensed
+  /// Hessian H, which exceeds 1e-10 only for very ill-conditioned problems (an unstable A
+  /// over a long horizon).
   double tolerance = 1e-10;
-  /// Newton steps (Riccati sweeps) per solve, >= 1.
-  int max_iterations = 100;
+  /// Iterations (Newton steps on a face, each one Riccati sweep) per solve, >= 1. A Newton
+  /// step that would leave the box at once only grows the held set and is not counted.
+  /// Typical solves take 1..15; a cold start of 150 nearly free inputs (zero input weight,
+  /// R regularised) can take ~100.
+  int max_iterations = 500;
 };
 
 struct BoxLqStats {
   SolverStatus status = SolverStatus::MaxIterations;
-  int iterations = 0;           ///< Newton steps taken
+  int iterations = 0;           ///< iterations (steps taken)
   double kkt_residual = std::numeric_limits<double>::infinity();  ///< as in BoxLqParams
   double cost = std::numeric_limits<double>::quiet_NaN();         ///< objective at the result
 };
@@ -116,14 +136,12 @@ class BoxLqSolver {
     states_.resize(n + 1);
     gradient_.resize(n);
     free_mask_.resize(n);
-    newton_inputs_.resize(n);
-    newton_states_.resize(n + 1);
+    step_.resize(n);
     trial_inputs_.resize(n);
+    projected_inputs_.resize(n);
     feedforward_.resize(n);
     cost_to_go_.resize(n + 1);
-    hessian_.resize(n);
     hessian_inverse_.resize(n);
-    cross_.resize(n);
     gain_.resize(n);
     factor_mask_.resize(n);
     cost_to_go_[n] = problem_.q_terminal;
@@ -150,7 +168,14 @@ class BoxLqSolver {
     rollout(x0);
     evaluate_gradient(linear);
 
+    // The working set starts as the components on a bound with the gradient pushing
+    // outwards, so a warm start brings its active set with it.
+    hold_by_gradient();
+    // After a full Newton step the iterate is the minimiser of its face up to rounding. If
+    // the residual is still above tolerance (tolerance 0, or a badly scaled problem) one
+    // refinement step is allowed; a residual it cannot halve is the rounding floor.
     bool exact = false;
+    double residual_after_exact = std::numeric_limits<double>::infinity();
     for (int iteration = 0;; ++iteration) {
       stats.iterations = iteration;
       stats.kkt_residual = kkt_residual();
@@ -158,33 +183,34 @@ class BoxLqSolver {
         stats.status = SolverStatus::NotFinite;
         return stats;
       }
-      if (exact || stats.kkt_residual <= params_.tolerance) {
+      if (stats.kkt_residual <= params_.tolerance) {
         stats.status = SolverStatus::Converged;
         break;
+      }
+      if (exact) {
+        if (stats.kkt_residual > 0.5 * residual_after_exact) {
+          stats.status = SolverStatus::Converged;
+          break;
+        }
+        residual_after_exact = stats.kkt_residual;
       }
       if (iteration >= params_.max_iterations) {
         stats.status = SolverStatus::MaxIterations;
         break;
       }
-      update_free_sets();
-      if (!factorise()) {
-        stats.status = SolverStatus::NotFinite;
-        return stats;
-      }
-      newton_point(x0, linear);
-      const Step step = line_search(x0);
+      const Step step = take_step(x0, linear);
       if (step == Step::NotFinite) {
         stats.status = SolverStatus::NotFinite;
         return stats;
       }
-      if (step == Step::Failed) {
-        // No decrease is representable in floating point along this direction: the
-        // iterate is feasible and as good as this method gets.
-        stats.status = SolverStatus::MaxIterations;
-        break;
-      }
       evaluate_gradient(linear);
+      // A face minimiser whose held components all have right-signed multipliers is the
+      // optimum. Otherwise the working set follows the step taken: after a full Newton
+      // step or a projected one it is re-derived from the gradient (releasing the wrong-
+      // signed components), after an active-set step it keeps its components plus the one
+      // just met.
       exact = step == Step::FullNewton && held_components_optimal();
+      if (step != Step::ToBound) hold_by_gradient();
     }
     stats.cost = cost(linear);
     return stats;
@@ -237,10 +263,10 @@ class BoxLqSolver {
  private:
   using Mask = std::uint32_t;  // bit i set: input component i is free at that stage
 
-  enum class Step { FullNewton, Projected, Failed, NotFinite };
+  enum class Step { FullNewton, Projected, ToBound, NotFinite };
 
-  static constexpr double kArmijo = 1e-4;  // sufficient decrease fraction along the arc
-  static constexpr int kMaxHalvings = 60;  // 2^-60 ~ 1e-18: below rounding of any step
+  static constexpr int kMaxArcHalvings = 30;  // arc points tried per iteration
+
 
   static bool is_free(Mask mask, int i) { return ((mask >> i) & 1u) != 0; }
 
@@ -338,33 +364,146 @@ class BoxLqSolver {
     return residual;
   }
 
-  // A component is held when it sits on a bound and the gradient pushes it outwards (or is
-  // zero there); all others are free for the Newton step.
-  void update_free_sets() {
+  // The working set from the gradient: a component is held when it is on a bound and the
+  // gradient pushes it outwards (or is zero there); fixed inputs (u_min = u_max) always.
+  void hold_by_gradient() {
     for (std::size_t k = 0; k < inputs_.size(); ++k) {
       Mask mask = 0;
       for (int i = 0; i < NU; ++i) {
-        if (!held(k, i)) mask |= Mask{1} << i;
+        const double lo = problem_.u_min(i), hi = problem_.u_max(i);
+        const double u = inputs_[k](i), g = gradient_[k](i);
+        const bool held = lo == hi || (u == lo && g >= 0.0) || (u == hi && g <= 0.0);
+        if (!held) mask |= Mask{1} << i;
       }
       free_mask_[k] = mask;
     }
   }
 
-  bool held(std::size_t k, int i) const {
-    const double u = inputs_[k](i);
-    const double g = gradient_[k](i);
-    return (u <= problem_.u_min(i) && g >= 0.0) || (u >= problem_.u_max(i) && g <= 0.0);
-  }
-
-  // After a full Newton step the free gradient is zero; the point is the exact optimum if
-  // every held component still has a multiplier of the right sign.
+  // At a face minimiser the free gradient is zero (to rounding); the point is the optimum
+  // if every held component has a multiplier of the right sign (gradient >= 0 at a lower
+  // bound, <= 0 at an upper one).
   bool held_components_optimal() const {
     for (std::size_t k = 0; k < inputs_.size(); ++k) {
       for (int i = 0; i < NU; ++i) {
-        if (!is_free(free_mask_[k], i) && !held(k, i)) return false;
+        if (is_free(free_mask_[k], i)) continue;
+        const double lo = problem_.u_min(i), hi = problem_.u_max(i);
+        const double u = inputs_[k](i), g = gradient_[k](i);
+        if (lo == hi) continue;
+        if (!((u == lo && g >= 0.0) || (u == hi && g <= 0.0))) return false;
       }
     }
     return true;
+  }
+
+  // Whether u + alpha step_ takes free component i of stage k onto (or past) a bound; the
+  // bound is returned in bound. The same test serves step_to_first_bound, hold_blocking and
+  // trial_change, so the component that limits alpha is the one held and put on its bound.
+  bool reaches_bound(std::size_t k, int i, double alpha, double& bound) const {
+    const double d = step_[k](i);
+    if (!is_free(free_mask_[k], i) || d == 0.0) return false;
+    bound = d < 0.0 ? problem_.u_min(i) : problem_.u_max(i);
+    return (bound - inputs_[k](i)) / d <= alpha;  // -inf bound: -inf / d = +inf, never
+  }
+
+  // Largest alpha in [0, 1] with u + alpha step_ inside the box (the held components do
+  // not move).
+  double step_to_first_bound() const {
+    double alpha = 1.0;
+    for (std::size_t k = 0; k < inputs_.size(); ++k) {
+      for (int i = 0; i < NU; ++i) {
+        double bound = 0.0;
+        if (reaches_bound(k, i, alpha, bound)) {
+          alpha = std::max(0.0, (bound - inputs_[k](i)) / step_[k](i));
+        }
+      }
+    }
+    return alpha;
+  }
+
+  // Hold every free component that u + alpha step_ takes onto a bound; returns whether any
+  // was added. The iterate is not moved.
+  bool hold_blocking(double alpha) {
+    bool added = false;
+    for (std::size_t k = 0; k < inputs_.size(); ++k) {
+      for (int i = 0; i < NU; ++i) {
+        double bound = 0.0;
+        if (reaches_bound(k, i, alpha, bound)) {
+          free_mask_[k] &= ~(Mask{1} << i);
+          added = true;
+        }
+      }
+    }
+    return added;
+  }
+
+  // trial_inputs_ = P(u + alpha step_), with the components that alpha takes onto a bound
+  // put exactly there. Returns the change of f, g's + 1/2 s'Hs for s = trial - u, computed
+  // by simulating the step's own state response, which has no cancellation, unlike
+  // f(u + s) - f(u).
+  double trial_change(double alpha) {
+    const std::size_t n = inputs_.size();
+    double slope = 0.0;      // g's
+    double curvature = 0.0;  // s'Hs
+    State state_step = State::Zero();
+    for (std::size_t k = 0; k < n; ++k) {
+      const Input& u = inputs_[k];
+      trial_inputs_[k] = project(u + alpha * step_[k]);
+      for (int i = 0; i < NU; ++i) {
+        double bound = 0.0;
+        if (reaches_bound(k, i, alpha, bound)) trial_inputs_[k](i) = bound;
+      }
+      const Input input_step = trial_inputs_[k] - u;
+      slope += gradient_[k].dot(input_step);
+      curvature += state_step.dot(problem_.q * state_step) +
+                   input_step.dot(problem_.r * input_step);
+      state_step = problem_.a * state_step + problem_.b * input_step;
+    }
+    curvature += state_step.dot(problem_.q_terminal * state_step);
+    return slope + 0.5 * curvature;
+  }
+
+  // One iteration: the Newton step on the current face, then the full step if it stays in
+  // the box, else the better of the projected Newton point (a) and the step to the first
+  // bound (b). A Newton step that leaves the box at once (alpha = 0: a free component on
+  // its bound with the step pointing out) only grows the working set and is redone; that
+  // happens at most once per component.
+  Step take_step(const State& x0, const LinearCost& linear) {
+    double alpha = 0.0;
+    for (;;) {
+      if (!factorise()) return Step::NotFinite;
+      newton_step(linear);
+      alpha = step_to_first_bound();
+      if (alpha > 0.0 || !hold_blocking(0.0)) break;
+    }
+    if (alpha >= 1.0) {
+      // The face minimiser is inside the box: no projection, f drops by 1/2 s'Hs.
+      for (std::size_t k = 0; k < inputs_.size(); ++k) inputs_[k] = project(inputs_[k] + step_[k]);
+      rollout(x0);
+      return Step::FullNewton;
+    }
+    // (a): the best point of the projection arc P(u + beta d), beta = 1, 1/2, ... > alpha,
+    // searched until f stops improving.
+    double change_projected = std::numeric_limits<double>::infinity();
+    double beta = 1.0;
+    for (int halving = 0; halving < kMaxArcHalvings && beta > alpha; ++halving, beta *= 0.5) {
+      const double change = trial_change(beta);
+      if (!std::isfinite(change)) return Step::NotFinite;
+      if (change >= change_projected) break;
+      change_projected = change;
+      projected_inputs_.swap(trial_inputs_);
+    }
+    // (b), and the choice: (a) only if it decreases f more.
+    const double change_to_bound = trial_change(alpha);
+    if (!std::isfinite(change_to_bound)) return Step::NotFinite;
+    if (change_projected < change_to_bound) {
+      inputs_.swap(projected_inputs_);
+      rollout(x0);
+      return Step::Projected;
+    }
+    hold_blocking(alpha);
+    inputs_.swap(trial_inputs_);
+    rollout(x0);
+    return Step::ToBound;
   }
 
   // Riccati factorisation for the current free sets, reusing the cached tail: stage k is
@@ -399,7 +538,7 @@ class BoxLqSolver {
     const Mask mask = free_mask_[k];
 
     // H with held rows/columns replaced by those of the identity: its inverse is H_FF^{-1}
-    // on F and the identity on the held part, so fixed-size 3x3 algebra serves every F.
+    // on F and the identity on the held part, so fixed-size algebra serves every F.
     InputWeight h_free = h;
     GainMatrix g_free = g;
     for (int i = 0; i < NU; ++i) {
@@ -420,88 +559,36 @@ class BoxLqSolver {
     const GainMatrix gain = -h_inverse * g_free;
     const StateMatrix p = problem_.q + problem_.a.transpose() * pa + g_free.transpose() * gain;
     cost_to_go_[k] = 0.5 * (p + p.transpose());
-    hessian_[k] = h;
     hessian_inverse_[k] = h_inverse;
-    cross_[k] = g;
     gain_[k] = gain;
     return true;
   }
 
-  // The minimiser of f on the current face (held components at their values w_k, the free
-  // ones unconstrained) into newton_inputs_ / newton_states_. Backward: with e = g + H w on
-  // F (g = r + B'p_{k+1}), the feedforward is -H_FF^{-1} e and
-  // p_k = q + A'p_{k+1} + G'w + K'e. Forward: u_k = K x_k + feedforward + w_k.
-  void newton_point(const State& x0, const LinearCost& linear) {
+  // The Newton step into step_: the minimiser of f on the current face (held components
+  // fixed: zero rows of step_) minus the iterate. It solves the LQ problem in (dx, du) with
+  // dx_0 = 0 and the linear terms of f's expansion at the iterate (Q x_k + q, R u_k + r,
+  // Q_N x_N + q_N), so it is computed from the current gradient, not as an absolute point:
+  // rounding errors scale with the step, and a second step refines a first (iterative
+  // refinement). Backward: e = R u_k + r + B'p_{k+1} on F, feedforward -H_FF^{-1} e,
+  // p_k = Q x_k + q + A'p_{k+1} + K'e. Forward: du_k = K dx_k + feedforward.
+  void newton_step(const LinearCost& linear) {
     const std::size_t n = inputs_.size();
-    State cost_to_go_linear = linear.q_terminal;  // p_{k+1}
+    State cost_to_go_linear = problem_.q_terminal * states_[n] + linear.q_terminal;  // p_{k+1}
     for (std::size_t k = n; k-- > 0;) {
-      const Input held_values = held_part(k);
-      Input e = linear.r + problem_.b.transpose() * cost_to_go_linear + hessian_[k] * held_values;
+      Input e = problem_.r * inputs_[k] + linear.r + problem_.b.transpose() * cost_to_go_linear;
       for (int i = 0; i < NU; ++i) {
         if (!is_free(free_mask_[k], i)) e(i) = 0.0;
       }
       feedforward_[k] = -hessian_inverse_[k] * e;
-      const State previous = linear.q + problem_.a.transpose() * cost_to_go_linear +
-                             cross_[k].transpose() * held_values + gain_[k].transpose() * e;
+      const State previous = problem_.q * states_[k] + linear.q +
+                             problem_.a.transpose() * cost_to_go_linear + gain_[k].transpose() * e;
       cost_to_go_linear = previous;
     }
-    newton_states_[0] = x0;
+    State state_step = State::Zero();
     for (std::size_t k = 0; k < n; ++k) {
-      newton_inputs_[k] = gain_[k] * newton_states_[k] + feedforward_[k] + held_part(k);
-      newton_states_[k + 1] = problem_.a * newton_states_[k] + problem_.b * newton_inputs_[k];
+      step_[k] = gain_[k] * state_step + feedforward_[k];
+      state_step = problem_.a * state_step + problem_.b * step_[k];
     }
-  }
-
-  // inputs_[k] with the free components zeroed.
-  Input held_part(std::size_t k) const {
-    Input w = inputs_[k];
-    for (int i = 0; i < NU; ++i) {
-      if (is_free(free_mask_[k], i)) w(i) = 0.0;
-    }
-    return w;
-  }
-
-  // Armijo search along the projection arc u(alpha) = P(u + alpha (u_newton - u)), alpha =
-  // 1, 1/2, ... The change of f for a step s is computed as g's + 1/2 s'Hs by simulating
-  // the step's own state response, which has no cancellation, unlike f(u + s) - f(u).
-  Step line_search(const State& x0) {
-    const std::size_t n = inputs_.size();
-    bool inside = true;
-    for (std::size_t k = 0; k < n && inside; ++k) {
-      const Input& u = newton_inputs_[k];
-      inside = (u.array() >= problem_.u_min.array()).all() &&
-               (u.array() <= problem_.u_max.array()).all();
-    }
-    if (inside) {
-      // The unclipped Newton step decreases f by -1/2 g'd > 0: no test needed.
-      inputs_.swap(newton_inputs_);
-      states_.swap(newton_states_);
-      return Step::FullNewton;
-    }
-    double alpha = 1.0;
-    for (int halving = 0; halving < kMaxHalvings; ++halving, alpha *= 0.5) {
-      double slope = 0.0;      // g's
-      double curvature = 0.0;  // s'Hs
-      State state_step = State::Zero();
-      for (std::size_t k = 0; k < n; ++k) {
-        const Input& u = inputs_[k];
-        trial_inputs_[k] = project(u + alpha * (newton_inputs_[k] - u));
-        const Input input_step = trial_inputs_[k] - u;
-        slope += gradient_[k].dot(input_step);
-        curvature += state_step.dot(problem_.q * state_step) +
-                     input_step.dot(problem_.r * input_step);
-        state_step = problem_.a * state_step + problem_.b * input_step;
-      }
-      curvature += state_step.dot(problem_.q_terminal * state_step);
-      const double change = slope + 0.5 * curvature;
-      if (!std::isfinite(change)) return Step::NotFinite;
-      if (slope < 0.0 && change <= kArmijo * slope) {
-        inputs_.swap(trial_inputs_);
-        rollout(x0);
-        return Step::Projected;
-      }
-    }
-    return Step::Failed;
   }
 
   double cost(const LinearCost& linear) const {
@@ -528,18 +615,16 @@ class BoxLqSolver {
   std::vector<Input> gradient_;   // grad_{u_k} f, N
   std::vector<Mask> free_mask_;   // free components of the current face, N
 
-  // Newton point and line-search trial.
-  std::vector<Input> newton_inputs_;  // N
-  std::vector<State> newton_states_;  // N + 1
-  std::vector<Input> trial_inputs_;   // N
+  // Newton step and the two candidate iterates.
+  std::vector<Input> step_;              // du_k on the face, N
+  std::vector<Input> trial_inputs_;      // N
+  std::vector<Input> projected_inputs_;  // P(u + du), N
   std::vector<Input> feedforward_;    // Riccati feedforward on the free set, N
 
   // Riccati factorisation cache, valid for stages >= factor_valid_from_ with free sets
   // factor_mask_.
   std::vector<StateMatrix> cost_to_go_;       // P_k, nx x nx, N + 1 (P_N = Q_N)
-  std::vector<InputWeight> hessian_;          // R + B'P_{k+1}B, nu x nu, N
   std::vector<InputWeight> hessian_inverse_;  // H_FF^{-1} embedded with zeros, nu x nu, N
-  std::vector<GainMatrix> cross_;             // B'P_{k+1}A, nu x nx, N
   std::vector<GainMatrix> gain_;              // K_k on the free set, nu x nx, N
   std::vector<Mask> factor_mask_;             // N
   int factor_valid_from_ = 0;
