@@ -1,0 +1,233 @@
+// Per-step solve time of the NMPC (thrust_attitude, Euler) replaying a recorded closed-loop
+// run: the static-obstacle scenario is flown once by sidestep::simulate with the horizon N
+// and M spheres, and then its logged TRUE states are fed, in order, through one
+// Nmpc<ThrustAttitude> that warm-starts from step to step as in the loop. Each step is
+// timed on its own; the counters are over every step of every replay:
+//
+//   median_us, p99_us, max_us   per-step wall time of Nmpc::step (us; p99 nearest-rank)
+//   cpu_median_us, cpu_p99_us   the same in thread CPU time (what a step costs when other
+//                               processes share the cores; the wall figures then include
+//                               waiting for one)
+//   mean_iterations             PANOC iterations per step (summed over the ALM rounds)
+//   max_violation               worst max_i c_i of a step's plan (m^2; 0 when feasible)
+//   unconverged                 steps whose status was not `converged`
+//   max_iteration_steps         steps that used up the iteration budget
+//   active_steps                steps whose plan touches a keep-out shell (c_i >= -1e-3 m^2)
+//
+// Cases: N in {10, 20, 40} x M in {1, 4, 16} (M = 1 is the seed's sphere; the others are
+// added around the path of the seed's run at that N, a third of them reaching into it so
+// that their constraints are active, the rest off to the sides), and "static-obstacle N=20
+// 1 sphere", the seed's scenario exactly but for the horizon (also the seed's own N = 14).
+//
+//   build/bench_nmpc [--benchmark_filter=static-obstacle]
+//
+// The recording depends on the controller (it flew the run), so a solver change also
+// changes the replayed states a little; the summary line printed per case says whether
+// the recorded run reached the target without collision.
+
+#include <benchmark/benchmark.h>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>  // cross
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <map>
+#include <span>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "sidestep/io/scenario_loader.hpp"
+#include "sidestep/ocp/nmpc.hpp"
+#include "sidestep/sim/closed_loop.hpp"
+
+namespace {
+
+using sidestep::Nmpc;
+using sidestep::NmpcParams;
+using sidestep::Scenario;
+using sidestep::Sphere;
+using sidestep::ThrustAttitude;
+
+Scenario seed_scenario() {
+  return sidestep::load_scenario(std::string(SIDESTEP_SOURCE_DIR) +
+                                 "/scenarios/static-obstacle.yaml");
+}
+
+/// Adds num_spheres - 1 spheres to the seed's one, around `path` (the positions of the
+/// seed's own run at this horizon), at points spread evenly between 1 s in and 2.5 m before
+/// the target: every third (from the first) reaches 0.3 m into its keep-out shell, so that
+/// the new run must bend around it and its constraints are active; the others stand 1 m
+/// clear of it, off to alternating sides.
+void add_spheres(Scenario& s, int num_spheres, const std::vector<Eigen::Vector3d>& path) {
+  const int added = num_spheres - 1;
+  if (added <= 0) return;
+  const std::size_t first = std::min<std::size_t>(20, path.size() - 1);
+  std::size_t last = first;
+  while (last + 1 < path.size() && (path[last] - s.target_position).norm() > 2.5) ++last;
+  for (int j = 0; j < added; ++j) {
+    const std::size_t k =
+        first + static_cast<std::size_t>((last - first) * (j + 0.5) / added);
+    const Eigen::Vector3d heading = (path[std::min(k + 1, path.size() - 1)] - path[k - 1]);
+    Eigen::Vector3d side = heading.cross(Eigen::Vector3d::UnitZ());
+    if (side.norm() < 1e-9) side = Eigen::Vector3d::UnitX();
+    side.normalize();
+    const Eigen::Vector3d up = side.cross(heading).normalized();
+    const bool reaching = j % 3 == 0;
+    const double sign = (j / 2) % 2 == 0 ? 1.0 : -1.0;
+    Sphere sphere;
+    sphere.radius = reaching ? 0.4 : 0.6;
+    const double keep_out = sphere.radius + s.safety_margin;
+    const double distance = reaching ? keep_out - 0.3 : keep_out + 1.0;
+    const Eigen::Vector3d lateral = sign * (j % 2 == 0 ? side : up);
+    sphere.center = path[k] + distance * lateral;
+    s.obstacles.push_back(sphere);
+  }
+}
+
+NmpcParams nmpc_params(const Scenario& s) {  // as sim/controller_factory.cpp builds them
+  NmpcParams p;
+  p.horizon = s.controller.horizon;
+  p.sample_time = s.dt;
+  p.integrator = s.controller.integrator;
+  p.weights = s.controller.weights;
+  p.input_min = s.controller.input_min;
+  p.input_max = s.controller.input_max;
+  p.safety_margin = s.safety_margin;
+  p.max_obstacles = static_cast<int>(s.obstacles.size());
+  p.tolerance = s.controller.solver.tolerance;
+  p.max_iterations = s.controller.solver.max_iterations;
+  p.time_limit = s.controller.solver.time_limit;
+  return p;
+}
+
+struct Recording {
+  Scenario scenario;
+  std::vector<ThrustAttitude::State> states;  // K true states
+  std::vector<double> times;                  // K (s)
+};
+
+/// Flies the case once (cached per horizon and sphere count); more than one sphere needs
+/// the seed's run at that horizon first, for the path the spheres are placed around.
+const Recording& recording(int horizon, int num_spheres) {
+  static std::map<std::pair<int, int>, Recording> cache;
+  const auto key = std::make_pair(horizon, num_spheres);
+  if (const auto it = cache.find(key); it != cache.end()) return it->second;
+  Recording rec;
+  rec.scenario = seed_scenario();
+  rec.scenario.controller.horizon = horizon;
+  if (num_spheres > 1) {
+    std::vector<Eigen::Vector3d> path;
+    for (const ThrustAttitude::State& x : recording(horizon, 1).states) path.push_back(x.head<3>());
+    add_spheres(rec.scenario, num_spheres, path);
+  }
+  const sidestep::RunResult run = sidestep::simulate(rec.scenario);
+  for (const sidestep::StepRecord& row : run.log.steps) {
+    ThrustAttitude::State x;
+    x << row.position, row.velocity, row.attitude;
+    rec.states.push_back(x);
+    rec.times.push_back(row.t);
+  }
+  const sidestep::RunSummary& sum = run.summary;
+  std::fprintf(stderr,
+               "[ recording ] N=%d spheres=%d: reached %d (t %.2f s), collision %d, min "
+               "clearance %.3f m, closed-loop median %.3f ms p99 %.3f ms, %d steps not "
+               "converged\n",
+               horizon, num_spheres, sum.reached ? 1 : 0, sum.time_to_target.value_or(-1.0),
+               sum.collision ? 1 : 0, sum.min_clearance.value_or(-1.0), sum.solve_time_ms.median,
+               sum.solve_time_ms.p99, sum.steps_not_converged);
+  return cache.emplace(key, std::move(rec)).first->second;
+}
+
+/// CPU time of this thread (s): unlike the wall clock, it does not count the time the
+/// thread waits for a core, which on a loaded machine is most of a step's wall time.
+double thread_cpu_seconds() {
+  timespec now{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &now);
+  return static_cast<double>(now.tv_sec) + 1e-9 * static_cast<double>(now.tv_nsec);
+}
+
+double percentile(std::vector<double> values, double q) {  // nearest rank, as summary.cpp
+  std::sort(values.begin(), values.end());
+  const double rank = std::ceil(q * static_cast<double>(values.size()));
+  const std::size_t index = static_cast<std::size_t>(std::max(rank, 1.0)) - 1;
+  return values[std::min(index, values.size() - 1)];
+}
+
+void replay(benchmark::State& state, int horizon, int num_spheres) {
+  const Recording& rec = recording(horizon, num_spheres);
+  const Scenario& s = rec.scenario;
+  Nmpc<ThrustAttitude> controller(ThrustAttitude{}, nmpc_params(s));
+  const std::span<const Sphere> spheres(s.obstacles);
+
+  std::vector<double> step_us, step_cpu_us;
+  step_us.reserve(rec.states.size() * 8);
+  step_cpu_us.reserve(rec.states.size() * 8);
+  Eigen::VectorXd constraints(controller.problem().max_constraints());
+  double iterations = 0.0, max_violation = 0.0;
+  int unconverged = 0, budget_steps = 0, active_steps = 0;
+  for (auto _ : state) {
+    controller.reset();  // every replay flies the same sequence from a cold start
+    double replay_seconds = 0.0;
+    for (std::size_t k = 0; k < rec.states.size(); ++k) {
+      const double cpu_started = thread_cpu_seconds();
+      const auto started = std::chrono::steady_clock::now();
+      const sidestep::ControlCommand command =
+          controller.step(rec.states[k], rec.times[k], s.target_position, spheres);
+      const auto finished = std::chrono::steady_clock::now();
+      step_cpu_us.push_back(1e6 * (thread_cpu_seconds() - cpu_started));
+      const double seconds = std::chrono::duration<double>(finished - started).count();
+      benchmark::DoNotOptimize(command.u.data());
+      replay_seconds += seconds;
+      step_us.push_back(1e6 * seconds);
+      iterations += command.iterations;
+      max_violation = std::max(max_violation, command.constraint_violation);
+      if (command.status != sidestep::SolverStatus::Converged) ++unconverged;
+      if (command.status == sidestep::SolverStatus::MaxIterations) ++budget_steps;
+      // Not timed: does the plan touch a keep-out shell (c_i within 1e-3 m^2 of 0)?
+      auto c = constraints.head(controller.problem().num_constraints());
+      controller.problem().constraints(controller.planned_inputs(), c);
+      if (c.size() > 0 && c.maxCoeff() >= -1e-3) ++active_steps;
+    }
+    state.SetIterationTime(replay_seconds);
+  }
+  const double steps = static_cast<double>(step_us.size());
+  state.counters["median_us"] = percentile(step_us, 0.5);
+  state.counters["p99_us"] = percentile(step_us, 0.99);
+  state.counters["max_us"] = *std::max_element(step_us.begin(), step_us.end());
+  state.counters["cpu_median_us"] = percentile(step_cpu_us, 0.5);
+  state.counters["cpu_p99_us"] = percentile(step_cpu_us, 0.99);
+  state.counters["mean_iterations"] = iterations / steps;
+  state.counters["max_violation"] = max_violation;
+  state.counters["unconverged"] = unconverged / static_cast<double>(state.iterations());
+  state.counters["max_iteration_steps"] = budget_steps / static_cast<double>(state.iterations());
+  state.counters["active_steps"] = active_steps / static_cast<double>(state.iterations());
+}
+
+void BM_Replay(benchmark::State& state) {
+  replay(state, static_cast<int>(state.range(0)), static_cast<int>(state.range(1)));
+}
+
+// Args: {N, spheres}. A replay is 500 steps; a few replays per case keep the run short.
+BENCHMARK(BM_Replay)
+    ->ArgNames({"N", "spheres"})
+    ->ArgsProduct({{10, 20, 40}, {1, 4, 16}})
+    ->UseManualTime()
+    ->Iterations(3)
+    ->Unit(benchmark::kMillisecond);
+
+BENCHMARK_CAPTURE(replay, static-obstacle N=20 1 sphere, 20, 1)
+    ->UseManualTime()
+    ->Iterations(5)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(replay, static-obstacle N=14 1 sphere (seed horizon), 14, 1)
+    ->UseManualTime()
+    ->Iterations(5)
+    ->Unit(benchmark::kMillisecond);
+
+}  // namespace
+
+BENCHMARK_MAIN();
