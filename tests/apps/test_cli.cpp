@@ -254,10 +254,14 @@ TEST_F(CliHostile, DeeplyNestedFlowAndBlockListsAreRefused) {
 TEST_F(CliHostile, AliasBombIsRefused) {
   std::string yaml = "name: t\na0: &a0 [lol, lol, lol, lol, lol, lol, lol, lol, lol, lol]\n";
   for (int i = 1; i < 12; ++i) {
-    const std::string prev = "*a" + std::to_string(i - 1);
-    yaml += "a" + std::to_string(i) + ": &a" + std::to_string(i) + " [" + prev;
-    for (int k = 0; k < 9; ++k) yaml += ", " + prev;
-    yaml += "]\n";
+    // Appends, not operator+ on temporaries: GCC 12 reports a -Wrestrict false positive
+    // (GCC PR 105329) on "literal" + std::string at -O3.
+    std::string prev = "*a";
+    prev.append(std::to_string(i - 1));
+    const std::string index = std::to_string(i);
+    yaml.append("a").append(index).append(": &a").append(index).append(" [").append(prev);
+    for (int k = 0; k < 9; ++k) yaml.append(", ").append(prev);
+    yaml.append("]\n");
   }
   expect_refused(write("laughs.yaml", yaml).string(), ":3: YAML aliases ('*name') are not allowed");
 }
