@@ -178,6 +178,34 @@ TEST(Lbfgs, ApplyMaskedMatchesDenseBfgsOfPairsCutToFreeSet) {
       EXPECT_NEAR(hq(free[a]), expected(a), 1e-12 * expected.norm()) << fixed.size();
     }
   }
+  // The cut pairs are cached while J stays the same: a new pair, then J alternating, must
+  // still match the reference of the pairs held at each call.
+  const std::vector<int> fixed_a{1, 6}, fixed_b{0, 2, 3, 5, 7};
+  for (const std::vector<int>* fixed : {&fixed_a, &fixed_a, &fixed_b, &fixed_a, &fixed_b}) {
+    const Eigen::VectorXd s_new = random_vector(n, rng);
+    const Eigen::VectorXd y_new = s_new + 0.2 * random_vector(n, rng).cwiseProduct(s_new);
+    ASSERT_TRUE(lbfgs.update(s_new, y_new));
+    steps.erase(steps.begin());
+    differences.erase(differences.begin());
+    steps.push_back(s_new);
+    differences.push_back(y_new);
+    for (int repeat = 0; repeat < 2; ++repeat) {  // the second call reuses the whole cut
+      std::vector<int> free;
+      for (int i = 0; i < n; ++i) {
+        if (std::find(fixed->begin(), fixed->end(), i) == fixed->end()) free.push_back(i);
+      }
+      const Eigen::MatrixXd h = dense_bfgs_cut(steps, differences, free);
+      const Eigen::VectorXd q = random_vector(n, rng);
+      Eigen::VectorXd q_free(free.size());
+      for (std::size_t a = 0; a < free.size(); ++a) q_free(a) = q(free[a]);
+      const Eigen::VectorXd expected = h * q_free;
+      Eigen::VectorXd hq = q;
+      ASSERT_TRUE(lbfgs.apply_masked(hq, *fixed, free));
+      for (std::size_t a = 0; a < free.size(); ++a) {
+        EXPECT_NEAR(hq(free[a]), expected(a), 1e-12 * expected.norm());
+      }
+    }
+  }
   // Nothing fixed: apply_masked is apply.
   std::vector<int> all(n);
   for (int i = 0; i < n; ++i) all[i] = i;

@@ -20,6 +20,7 @@
 #include <span>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "sidestep/solver/problem.hpp"
 
@@ -52,10 +53,14 @@ class Lbfgs {
     steps_.resize(num_variables, memory);
     differences_.resize(num_variables, memory);
     inverse_curvatures_.resize(memory);
-    step_norms_sq_.resize(memory);
-    difference_norms_sq_.resize(memory);
     alphas_.resize(memory);
-    masked_inverse_curvatures_.resize(memory);
+    cut_steps_.resize(num_variables, memory);
+    cut_differences_.resize(num_variables, memory);
+    cut_inverse_curvatures_.resize(memory);
+    cut_scales_.resize(memory);
+    cut_q_.resize(num_variables);
+    cut_indices_.assign(static_cast<std::size_t>(num_variables), 0);
+    cut_valid_.assign(static_cast<std::size_t>(memory), false);
     reset();
   }
 
@@ -73,6 +78,7 @@ class Lbfgs {
     num_pairs_ = 0;
     newest_ = -1;
     initial_scale_ = 1.0;
+    num_cut_ = -1;
   }
 
   int num_variables() const { return static_cast<int>(steps_.rows()); }
@@ -94,8 +100,7 @@ class Lbfgs {
     steps_.col(newest_) = s;
     differences_.col(newest_) = y;
     inverse_curvatures_(newest_) = 1.0 / sy;
-    step_norms_sq_(newest_) = s.squaredNorm();
-    difference_norms_sq_(newest_) = y_norm_sq;
+    cut_valid_[static_cast<std::size_t>(newest_)] = false;
     num_pairs_ = std::min(num_pairs_ + 1, memory());
     initial_scale_ = sy / y_norm_sq;
     return true;
@@ -104,10 +109,10 @@ class Lbfgs {
   /// q <- H_J q in place (n), H_J the L-BFGS matrix of the pairs cut to the index set J:
   /// the two-loop recursion over (s_J, y_J), skipping the pairs whose cut curvature fails
   /// the safeguard, with H0 = (s_J'y_J / y_J'y_J) I from the newest pair that passes.
-  /// J is given twice, as its complement `fixed` (the indices not in J, any order) and as
-  /// `free` (those in J); the cut inner products are computed over the shorter of the two.
-  /// q is zero on `fixed` on return. Returns false when no pair passes (q then holds the
-  /// cut input q_J, unscaled).
+  /// J is given twice, as `free` (its indices, increasing) and `fixed` (the others); q is
+  /// zero on `fixed` on return. Returns false when no pair passes (q then holds q_J).
+  /// The cut pairs are kept in compact storage and reused while J stays the same, so that a
+  /// steady active set costs one gather of the newest pair per call.
   bool apply_masked(VectorRef q, std::span<const int> fixed, std::span<const int> free) {
     for (const int i : fixed) q(i) = 0.0;
     if (num_pairs_ == 0 || free.empty()) return false;
@@ -115,53 +120,51 @@ class Lbfgs {
       apply(q);
       return true;
     }
-    const bool subtract = fixed.size() <= free.size();
+    const int nf = static_cast<int>(free.size());
+    if (nf != num_cut_ || !std::equal(free.begin(), free.end(), cut_indices_.begin())) {
+      std::copy(free.begin(), free.end(), cut_indices_.begin());
+      num_cut_ = nf;
+      std::fill(cut_valid_.begin(), cut_valid_.end(), false);
+    }
     const int m = memory();
-    double scale = 0.0;
     int index = newest_;
-    for (int j = 0; j < num_pairs_; ++j) {  // newest to oldest
-      const auto s = steps_.col(index);
-      const auto y = differences_.col(index);
-      // s_J'y_J, s_J's_J, y_J'y_J: the full products minus the fixed part, or summed over J.
-      double sy = 0.0, ss = 0.0, yy = 0.0;
-      for (const int i : subtract ? fixed : free) {
-        sy += s(i) * y(i);
-        ss += s(i) * s(i);
-        yy += y(i) * y(i);
+    for (int j = 0; j < num_pairs_; ++j, index = (index - 1 + m) % m) {
+      if (cut_valid_[static_cast<std::size_t>(index)]) continue;
+      auto s = cut_steps_.col(index).head(nf);
+      auto y = cut_differences_.col(index).head(nf);
+      for (int a = 0; a < nf; ++a) {
+        s(a) = steps_(free[a], index);
+        y(a) = differences_(free[a], index);
       }
-      if (subtract) {
-        const double sy_fixed = sy;
-        sy = 1.0 / inverse_curvatures_(index) - sy_fixed;
-        ss = std::max(step_norms_sq_(index) - ss, 0.0);
-        yy = std::max(difference_norms_sq_(index) - yy, 0.0);
-        // The subtraction cancels: trust a cut curvature only well above its round-off.
-        if (!(sy > kCancellationGuard * (std::abs(sy_fixed) + 1.0 / inverse_curvatures_(index)))) {
-          sy = 0.0;
-        }
-      }
-      if (sy > curvature_epsilon_ * std::sqrt(ss * yy) && sy > 0.0 && yy > 0.0) {
-        masked_inverse_curvatures_(index) = 1.0 / sy;
-        alphas_(index) = s.dot(q) / sy;  // q is zero off J
-        q -= alphas_(index) * y;
-        for (const int i : fixed) q(i) = 0.0;
-        if (scale == 0.0) scale = sy / yy;
-      } else {
-        masked_inverse_curvatures_(index) = 0.0;
-      }
-      index = (index - 1 + m) % m;
+      const double sy = s.dot(y);
+      const double yy = y.squaredNorm();
+      const bool passes = sy > curvature_epsilon_ * std::sqrt(s.squaredNorm() * yy) &&
+                          sy > 0.0 && yy > 0.0 && std::isfinite(sy);
+      cut_inverse_curvatures_(index) = passes ? 1.0 / sy : 0.0;
+      cut_scales_(index) = passes ? sy / yy : 0.0;
+      cut_valid_[static_cast<std::size_t>(index)] = true;
+    }
+    auto qc = cut_q_.head(nf);
+    for (int a = 0; a < nf; ++a) qc(a) = q(free[a]);
+    double scale = 0.0;
+    index = newest_;
+    for (int j = 0; j < num_pairs_; ++j, index = (index - 1 + m) % m) {  // newest to oldest
+      const double rho = cut_inverse_curvatures_(index);
+      if (rho == 0.0) continue;
+      alphas_(index) = rho * cut_steps_.col(index).head(nf).dot(qc);
+      qc -= alphas_(index) * cut_differences_.col(index).head(nf);
+      if (scale == 0.0) scale = cut_scales_(index);
     }
     if (scale == 0.0) return false;
-    q *= scale;
+    qc *= scale;
     index = (newest_ - num_pairs_ + 1 + m) % m;
-    for (int j = 0; j < num_pairs_; ++j) {  // oldest to newest
-      const double rho = masked_inverse_curvatures_(index);
-      if (rho != 0.0) {
-        const double beta = rho * differences_.col(index).dot(q);
-        q += (alphas_(index) - beta) * steps_.col(index);
-        for (const int i : fixed) q(i) = 0.0;
-      }
-      index = (index + 1) % m;
+    for (int j = 0; j < num_pairs_; ++j, index = (index + 1) % m) {  // oldest to newest
+      const double rho = cut_inverse_curvatures_(index);
+      if (rho == 0.0) continue;
+      const double beta = rho * cut_differences_.col(index).head(nf).dot(qc);
+      qc += (alphas_(index) - beta) * cut_steps_.col(index).head(nf);
     }
+    for (int a = 0; a < nf; ++a) q(free[a]) = qc(a);
     return true;
   }
 
@@ -185,16 +188,20 @@ class Lbfgs {
   }
 
  private:
-  /// Relative size below which a cut curvature computed by subtraction is not trusted.
-  static constexpr double kCancellationGuard = 1e-10;
-
   Eigen::MatrixXd steps_;               // n x memory: s_j, a ring buffer
   Eigen::MatrixXd differences_;         // n x memory: y_j
   Eigen::VectorXd inverse_curvatures_;  // memory: 1 / (s_j' y_j)
-  Eigen::VectorXd step_norms_sq_;       // memory: s_j' s_j
-  Eigen::VectorXd difference_norms_sq_; // memory: y_j' y_j
   Eigen::VectorXd alphas_;              // memory: two-loop workspace
-  Eigen::VectorXd masked_inverse_curvatures_;  // memory: apply_masked's 1 / (s_J' y_J), 0 skipped
+  // apply_masked's compact pairs cut to J (first num_cut_ rows), valid per column while J
+  // (cut_indices_) is unchanged and the column holds the same pair.
+  Eigen::MatrixXd cut_steps_;               // n x memory: s_j,J
+  Eigen::MatrixXd cut_differences_;         // n x memory: y_j,J
+  Eigen::VectorXd cut_inverse_curvatures_;  // memory: 1 / (s_J' y_J), 0 when skipped
+  Eigen::VectorXd cut_scales_;              // memory: s_J' y_J / y_J' y_J
+  Eigen::VectorXd cut_q_;                   // n: q_J
+  std::vector<int> cut_indices_;            // n capacity: J
+  std::vector<bool> cut_valid_;             // memory
+  int num_cut_ = -1;                        // |J| of the cached cut, -1: none
   double curvature_epsilon_ = kDefaultCurvatureEpsilon;
   double initial_scale_ = 1.0;  // H0 = initial_scale_ I
   int num_pairs_ = 0;

@@ -46,6 +46,9 @@
 // single step gamma max_i s_i^2 reported in PanocStats::step_size (||x - P(x - t g)|| / t
 // does not increase with t). A free component contributes |d phi / d z_i| either way.
 //
+// A solve may keep the previous solve's L-BFGS pairs (PanocWarmStart), as the ALM does
+// between its rounds.
+//
 // Header-only: generic over the objective type (no virtual calls). Workspaces are sized
 // in the constructor (or resize); solve() allocates nothing and never throws.
 
