@@ -11,6 +11,7 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <random>
 #include <stdexcept>
@@ -22,6 +23,13 @@
 
 namespace sidestep {
 namespace {
+
+// For RecordProperty: std::to_string would print 1e-14 as 0.000000.
+std::string scientific(double value) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.3e", value);
+  return text;
+}
 
 using State = LinearMpc::State;
 using Input = LinearMpc::Input;
@@ -312,7 +320,7 @@ TEST(LinearMpc, RandomConstrainedInstancesSatisfyTheDenseKktConditionsWithinOneE
   }
   EXPECT_GE(with_active, 150) << "the bounds must bind in most instances";
   EXPECT_GE(with_free, 150);
-  RecordProperty("worst_dense_kkt", std::to_string(worst));
+  RecordProperty("worst_dense_kkt", scientific(worst));
 }
 
 // The constrained plan is the minimiser the dense accelerated projected gradient finds.

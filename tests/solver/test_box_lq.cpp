@@ -8,9 +8,11 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <random>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "sidestep/solver/box_lq.hpp"
@@ -19,6 +21,13 @@ namespace sidestep {
 namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
+
+// For RecordProperty: std::to_string would print 1e-14 as 0.000000.
+std::string scientific(double value) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.3e", value);
+  return text;
+}
 
 template <int NX, int NU>
 struct Instance {
@@ -344,7 +353,7 @@ TEST(BoxLq, RandomInstancesSatisfyKktConditionsWithinOneEMinusEight) {
   EXPECT_GE(summary.with_free_components, summary.instances * 8 / 10);
   // ... and open-loop unstable systems (spectral radius up to 1.1).
   EXPECT_GE(summary.unstable, summary.instances / 10);
-  RecordProperty("worst_kkt", std::to_string(summary.worst_kkt));
+  RecordProperty("worst_kkt", scientific(summary.worst_kkt));
   RecordProperty("max_iterations", summary.max_iterations);
 }
 
@@ -380,7 +389,7 @@ TEST(BoxLq, StronglyUnstableInstancesConvergeToTheRoundingFloor) {
   check_unstable_instances<6, 3>(1, 150, ill_conditioned, worst_relative);
   check_unstable_instances<4, 2>(2, 150, ill_conditioned, worst_relative);
   EXPECT_GE(ill_conditioned, 80) << "the instances must be badly conditioned (102 of 300)";
-  RecordProperty("worst_kkt_over_hessian_norm", std::to_string(worst_relative));
+  RecordProperty("worst_kkt_over_hessian_norm", scientific(worst_relative));
 }
 
 // P <- Q + A'PA - A'PB (R + B'PB)^{-1} B'PA to convergence.
