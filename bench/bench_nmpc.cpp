@@ -52,9 +52,14 @@ using sidestep::Scenario;
 using sidestep::Sphere;
 using sidestep::ThrustAttitude;
 
+/// The seed's static-obstacle scenario, flown as SPEC 1 poses the problem: every stage is
+/// pulled to the target (no route guidance), so that the recorded loop solved the problems
+/// the replay solves.
 Scenario seed_scenario() {
-  return sidestep::load_scenario(std::string(SIDESTEP_SOURCE_DIR) +
-                                 "/scenarios/static-obstacle.yaml");
+  Scenario s =
+      sidestep::load_scenario(std::string(SIDESTEP_SOURCE_DIR) + "/scenarios/static-obstacle.yaml");
+  s.guidance.type = sidestep::GuidanceKind::None;
+  return s;
 }
 
 /// Adds num_spheres - 1 spheres to the seed's one, around `path` (the positions of the
@@ -157,10 +162,13 @@ double percentile(std::vector<double> values, double q) {  // nearest rank, as s
   return values[std::min(index, values.size() - 1)];
 }
 
-void replay(benchmark::State& state, int horizon, int num_spheres) {
+/// `max_line_search` > 0 overrides PANOC's line-search budget (a variant of the case).
+void replay(benchmark::State& state, int horizon, int num_spheres, int max_line_search = 0) {
   const Recording& rec = recording(horizon, num_spheres);
   const Scenario& s = rec.scenario;
-  Nmpc<ThrustAttitude> controller(ThrustAttitude{}, nmpc_params(s));
+  NmpcParams params = nmpc_params(s);
+  if (max_line_search > 0) params.alm.inner.max_line_search = max_line_search;
+  Nmpc<ThrustAttitude> controller(ThrustAttitude{}, params);
   const std::span<const Sphere> spheres(s.obstacles);
 
   std::vector<double> step_us, step_cpu_us;
@@ -222,6 +230,17 @@ BENCHMARK(BM_Replay)
 BENCHMARK_CAPTURE(replay, static-obstacle N=20 1 sphere, 20, 1)
     ->UseManualTime()
     ->Iterations(5)
+    ->Unit(benchmark::kMillisecond);
+// The same with at most 3 line-search trials per PANOC iteration instead of 10: the
+// worst-case cost of an iteration is then 4 gradients, not 11 (the p99 of a step that runs
+// into the iteration budget), at the price of a few more iterations.
+BENCHMARK_CAPTURE(replay, static-obstacle N=20 1 sphere max_line_search 3, 20, 1, 3)
+    ->UseManualTime()
+    ->Iterations(5)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(replay, static-obstacle N=20 16 spheres max_line_search 3, 20, 16, 3)
+    ->UseManualTime()
+    ->Iterations(3)
     ->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(replay, static-obstacle N=14 1 sphere (seed horizon), 14, 1)
     ->UseManualTime()

@@ -335,9 +335,9 @@ TEST(NmpcProblem, FusedThrustAttitudeEulerStepMatchesDiscreteModel) {
   }
 }
 
-/// Both fused steps (with and without Jacobians) equal DiscreteModel's with an external
-/// acceleration (the wind estimate) in the model.
-TEST(NmpcProblem, FusedEulerStepsMatchDiscreteModelWithExternalAcceleration) {
+/// The fused step equals DiscreteModel's with an external acceleration (the wind estimate)
+/// in the model too.
+TEST(NmpcProblem, FusedThrustAttitudeEulerStepMatchesDiscreteModelWithExternalAcceleration) {
   std::mt19937 rng(43);
   ThrustAttitude continuous;
   continuous.params.external_acceleration = Eigen::Vector3d(0.7, -0.4, 0.25);
@@ -348,12 +348,10 @@ TEST(NmpcProblem, FusedEulerStepsMatchDiscreteModelWithExternalAcceleration) {
   for (int trial = 0; trial < 20; ++trial) {
     const auto x = random_state<ThrustAttitude::State>(rng);
     const ThrustAttitude::Input u(rng() % 9 + 5.0, 0.3 * std::sin(trial), -0.2 * std::cos(trial));
-    ThrustAttitude::State next, next_only, next_ref;
+    ThrustAttitude::State next, next_ref;
     detail::thrust_attitude_euler_step(model.model().params, model.sample_time(), x, u, next, a, b);
-    detail::thrust_attitude_euler_next(model.model().params, model.sample_time(), x, u, next_only);
     model.step_with_jacobians(x, u, next_ref, a_ref, b_ref);
     EXPECT_LE((next - next_ref).norm(), 1e-14 * next_ref.norm());
-    EXPECT_LE((next_only - next_ref).norm(), 1e-14 * next_ref.norm());
     EXPECT_LE((a - a_ref).norm(), 1e-15 * a_ref.norm());
     EXPECT_LE((b - b_ref).norm(), 1e-15 * (1.0 + b_ref.norm()));
   }

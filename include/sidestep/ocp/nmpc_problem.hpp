@@ -74,24 +74,6 @@ inline void thrust_attitude_euler_step(const ThrustAttitudeParams& prm, double t
   b(5, 0) = ts * cphi * cth;
 }
 
-/// The same Euler step without the Jacobians, for the cost-only rollouts (PANOC's line
-/// search evaluates as many costs as gradients).
-inline void thrust_attitude_euler_next(const ThrustAttitudeParams& prm, double ts,
-                                       const ThrustAttitude::State& x,
-                                       const ThrustAttitude::Input& u,
-                                       ThrustAttitude::State& next) {
-  const double phi = x(6), theta = x(7), thrust = u(0);
-  const double cphi = std::cos(phi), sphi = std::sin(phi);
-  const double cth = std::cos(theta), sth = std::sin(theta);
-  const Eigen::Vector3d& d = prm.external_acceleration;
-  next.head<3>() = x.head<3>() + ts * x.segment<3>(3);
-  next(3) = x(3) + ts * (cphi * sth * thrust - prm.drag_x * x(3) + d(0));
-  next(4) = x(4) + ts * (-sphi * thrust - prm.drag_y * x(4) + d(1));
-  next(5) = x(5) + ts * (cphi * cth * thrust - prm.drag_z * x(5) - prm.gravity + d(2));
-  next(6) = phi + ts * (prm.gain_roll * u(1) - phi) / prm.tau_roll;
-  next(7) = theta + ts * (prm.gain_pitch * u(2) - theta) / prm.tau_pitch;
-}
-
 /// A' lambda and B' lambda for the thrust-attitude Euler Jacobians, reading only their
 /// non-zeros: A is the identity plus a(i, i+3) = ts (i < 3), the drag terms a(3..5, 3..5)
 /// on the diagonal and the attitude columns a(3..5, 6..7); B has b(3..5, 0), b(6, 1),
@@ -398,7 +380,7 @@ class NmpcProblem {
     for (int k = 0; k < horizon_; ++k) {
       const Input u = input(z, k);
       f += state_cost(k, weights_.position, weights_.velocity) + input_cost(u);
-      step(k, u);
+      states_[k + 1] = model_.step(states_[k], u);
     }
     return f + terminal_cost();
   }
@@ -424,18 +406,6 @@ class NmpcProblem {
     }
     store_state_cost_gradient(horizon_, weights_.terminal_position, weights_.terminal_velocity);
     return f + terminal_cost();
-  }
-
-  /// x_{k+1} = f_d(x_k, u_k) into the stored states.
-  void step(int k, const Input& u) const {
-    if constexpr (std::is_same_v<Model, ThrustAttitude>) {
-      if (model_.integrator() == Integrator::Euler) {
-        detail::thrust_attitude_euler_next(model_.model().params, model_.sample_time(),
-                                           states_[k], u, states_[k + 1]);
-        return;
-      }
-    }
-    states_[k + 1] = model_.step(states_[k], u);
   }
 
   void step_with_jacobians(int k, const Input& u) const {
