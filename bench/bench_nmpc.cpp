@@ -162,12 +162,12 @@ double percentile(std::vector<double> values, double q) {  // nearest rank, as s
   return values[std::min(index, values.size() - 1)];
 }
 
-/// `max_line_search` > 0 overrides PANOC's line-search budget (a variant of the case).
-void replay(benchmark::State& state, int horizon, int num_spheres, int max_line_search = 0) {
+void replay(benchmark::State& state, int horizon, int num_spheres,
+            sidestep::InnerMethod method = sidestep::InnerMethod::GaussNewton) {
   const Recording& rec = recording(horizon, num_spheres);
   const Scenario& s = rec.scenario;
   NmpcParams params = nmpc_params(s);
-  if (max_line_search > 0) params.alm.inner.max_line_search = max_line_search;
+  params.method = method;
   Nmpc<ThrustAttitude> controller(ThrustAttitude{}, params);
   const std::span<const Sphere> spheres(s.obstacles);
 
@@ -231,14 +231,9 @@ BENCHMARK_CAPTURE(replay, static-obstacle N=20 1 sphere, 20, 1)
     ->UseManualTime()
     ->Iterations(5)
     ->Unit(benchmark::kMillisecond);
-// The same with at most 3 line-search trials per PANOC iteration instead of 10: the
-// worst-case cost of an iteration is then 4 gradients, not 11 (the p99 of a step that runs
-// into the iteration budget), at the price of a few more iterations.
-BENCHMARK_CAPTURE(replay, static-obstacle N=20 1 sphere max_line_search 3, 20, 1, 3)
-    ->UseManualTime()
-    ->Iterations(5)
-    ->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(replay, static-obstacle N=20 16 spheres max_line_search 3, 20, 16, 3)
+// The same problems with PANOC as the ALM's inner solver (the method before Gauss-Newton).
+BENCHMARK_CAPTURE(replay, static-obstacle N=20 1 sphere PANOC, 20, 1,
+                  sidestep::InnerMethod::Panoc)
     ->UseManualTime()
     ->Iterations(3)
     ->Unit(benchmark::kMillisecond);

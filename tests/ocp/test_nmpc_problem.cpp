@@ -523,3 +523,145 @@ TEST(NmpcProblem, RejectsInvalidSetup) {
 
 }  // namespace
 }  // namespace sidestep
+
+namespace sidestep {
+namespace {
+
+// ---- the quadratic model for the (Gauss-)Newton solver ----
+
+/// Records what gauss_newton_model writes (the BoxLqSolver interface it uses) and evaluates
+/// the model m(u) itself by simulating the deviations X_k: an implementation independent of
+/// BoxLqSolver's.
+template <int NX, int NU>
+struct RecordedModel {
+  using StateMatrix = Eigen::Matrix<double, NX, NX>;
+  using InputMatrix = Eigen::Matrix<double, NX, NU>;
+  using Cross = Eigen::Matrix<double, NU, NX>;
+  using InputWeight = Eigen::Matrix<double, NU, NU>;
+  using State = Eigen::Matrix<double, NX, 1>;
+  using Input = Eigen::Matrix<double, NU, 1>;
+  std::vector<StateMatrix> a, q;
+  std::vector<InputMatrix> b;
+  std::vector<State> c, q_linear;
+  std::vector<Cross> s;
+  std::vector<InputWeight> r;
+  std::vector<Input> r_linear;
+  StateMatrix q_terminal = StateMatrix::Zero();
+  State q_terminal_linear = State::Zero();
+
+  explicit RecordedModel(int horizon)
+      : a(horizon), q(horizon), b(horizon), c(horizon), q_linear(horizon), s(horizon),
+        r(horizon), r_linear(horizon) {}
+  void set_stage(int k, const StateMatrix& a_k, const InputMatrix& b_k, const State& c_k,
+                 const StateMatrix& q_k, const Cross& s_k, const InputWeight& r_k,
+                 const State& q_lin, const Input& r_lin) {
+    a[k] = a_k, b[k] = b_k, c[k] = c_k, q[k] = q_k, s[k] = s_k, r[k] = r_k;
+    q_linear[k] = q_lin, r_linear[k] = r_lin;
+  }
+  void set_terminal(const StateMatrix& q_n, const State& q_n_linear) {
+    q_terminal = q_n, q_terminal_linear = q_n_linear;
+  }
+  double value(const Eigen::VectorXd& z) const {
+    State x = State::Zero();
+    double m = 0.0;
+    for (std::size_t k = 0; k < a.size(); ++k) {
+      const Input u = z.segment<NU>(NU * static_cast<int>(k));
+      m += 0.5 * x.dot(q[k] * x) + u.dot(s[k] * x) + 0.5 * u.dot(r[k] * u) +
+           q_linear[k].dot(x) + r_linear[k].dot(u);
+      x = a[k] * x + b[k] * u + c[k];
+    }
+    return m + 0.5 * x.dot(q_terminal * x) + q_terminal_linear.dot(x);
+  }
+};
+
+/// |psi(z + e d) - psi(z) - (m(z + e d) - m(z))| for the model recorded at z.
+template <class Problem, class Recorded>
+double expansion_error(const Problem& problem, const Recorded& model, const Eigen::VectorXd& z,
+                       const Eigen::VectorXd& d, const Eigen::VectorXd& y, double rho, double e) {
+  const double psi = problem.augmented_cost(z, y, rho);
+  const double psi_step = problem.augmented_cost(z + e * d, y, rho);
+  return std::abs(psi_step - psi - (model.value(z + e * d) - model.value(z)));
+}
+
+// Without active constraints the thrust-attitude Euler model is Newton's: it agrees with psi
+// to third order (the error falls 8x when the step halves), its gradient is grad psi, and it
+// writes the gradient the adjoint sweep computes.
+TEST(NmpcProblem, ThrustAttitudeEulerModelIsTheSecondOrderExpansion) {
+  std::mt19937 rng(71);
+  const auto model = thrust_attitude(Integrator::Euler);
+  double worst_ratio = 1e300;
+  for (int trial = 0; trial < 10; ++trial) {
+    auto problem = make_problem(model, 0);
+    problem.set_initial_state(random_state<ThrustAttitude::State>(rng));
+    const auto targets = random_targets(rng);
+    for (int k = 0; k <= kHorizon; ++k) problem.set_reference(k, targets[k]);
+    const Eigen::VectorXd z = random_inputs(problem.lower_bounds(), problem.upper_bounds(), rng);
+    const Eigen::VectorXd d = random_inputs(-Eigen::VectorXd::Ones(z.size()),
+                                            Eigen::VectorXd::Ones(z.size()), rng);
+    const Eigen::VectorXd y(0);
+    RecordedModel<8, 3> recorded(kHorizon);
+    Eigen::VectorXd gradient(z.size()), adjoint(z.size());
+    const double psi = problem.gauss_newton_model(z, y, 1.0, gradient, recorded);
+    EXPECT_NEAR(psi, problem.augmented_cost_gradient(z, y, 1.0, adjoint), 1e-12 * std::abs(psi));
+    EXPECT_LE((gradient - adjoint).norm(), 1e-12 * adjoint.norm());
+    // The model's directional derivative at z is grad psi'd (central differences of the
+    // quadratic are exact up to rounding).
+    const double h = 1e-3;
+    const double model_slope = (recorded.value(z + h * d) - recorded.value(z - h * d)) / (2 * h);
+    EXPECT_NEAR(model_slope, gradient.dot(d), 1e-7 * std::abs(gradient.dot(d)) + 1e-9);
+    const double e1 = expansion_error(problem, recorded, z, d, y, 1.0, 2e-2);
+    const double e2 = expansion_error(problem, recorded, z, d, y, 1.0, 1e-2);
+    EXPECT_GT(e1 / e2, 6.0) << "second-order agreement would give 4, first-order 2";
+    worst_ratio = std::min(worst_ratio, e1 / e2);
+  }
+  RecordProperty("worst_error_ratio_on_halving", scientific(worst_ratio));
+}
+
+// With obstacle terms active the model drops the constraints' own curvature (-2 mu I): it
+// still has psi's gradient, and with the double integrator (linear dynamics) and no active
+// constraint it is psi exactly.
+TEST(NmpcProblem, ModelGradientIsExactWithActiveConstraintsAndExactForLinearDynamics) {
+  std::mt19937 rng(72);
+  {
+    const auto model = thrust_attitude(Integrator::Euler);
+    auto problem = make_problem(model, 3);
+    const auto x0 = random_state<ThrustAttitude::State>(rng);
+    problem.set_initial_state(x0);
+    const auto targets = random_targets(rng);
+    for (int k = 0; k <= kHorizon; ++k) problem.set_reference(k, targets[k]);
+    const Eigen::VectorXd z = random_inputs(problem.lower_bounds(), problem.upper_bounds(), rng);
+    const auto spheres = spheres_near(simulate(model, x0, z), 3, true, 0.05, 0.05, rng);
+    problem.set_obstacles(spheres, kTimeNow, 0.05);
+    const Eigen::VectorXd c = naive_constraints(model, x0, z, spheres, kTimeNow, 0.05);
+    const Eigen::VectorXd y = Eigen::VectorXd::Constant(c.size(), 0.5);
+    ASSERT_GT(((y + 10.0 * c).array() > 0.0).count(), 0) << "some constraints must be active";
+    RecordedModel<8, 3> recorded(kHorizon);
+    Eigen::VectorXd gradient(z.size());
+    problem.gauss_newton_model(z, y, 10.0, gradient, recorded);
+    const Eigen::VectorXd reference = finite_difference_gradient(problem, z, y, 10.0);
+    EXPECT_LE((gradient - reference).norm(), 1e-6 * reference.norm());
+    const Eigen::VectorXd d = random_inputs(-Eigen::VectorXd::Ones(z.size()),
+                                            Eigen::VectorXd::Ones(z.size()), rng);
+    const double h = 1e-3;
+    const double model_slope = (recorded.value(z + h * d) - recorded.value(z - h * d)) / (2 * h);
+    EXPECT_NEAR(model_slope, gradient.dot(d), 1e-7 * std::abs(gradient.dot(d)));
+  }
+  {
+    const auto model = double_integrator(Integrator::Exact);
+    auto problem = make_problem(model, 0);
+    problem.set_initial_state(random_state<DoubleIntegrator::State>(rng));
+    const auto targets = random_targets(rng);
+    for (int k = 0; k <= kHorizon; ++k) problem.set_reference(k, targets[k]);
+    const Eigen::VectorXd z = random_inputs(problem.lower_bounds(), problem.upper_bounds(), rng);
+    const Eigen::VectorXd d = random_inputs(-Eigen::VectorXd::Ones(z.size()),
+                                            Eigen::VectorXd::Ones(z.size()), rng);
+    RecordedModel<6, 3> recorded(kHorizon);
+    Eigen::VectorXd gradient(z.size());
+    const Eigen::VectorXd y(0);
+    const double psi = problem.gauss_newton_model(z, y, 1.0, gradient, recorded);
+    EXPECT_LE(expansion_error(problem, recorded, z, d, y, 1.0, 1.0), 1e-9 * std::abs(psi));
+  }
+}
+
+}  // namespace
+}  // namespace sidestep

@@ -50,6 +50,8 @@ struct NmpcParams {
   double constraint_tolerance = 1e-3;
   int max_iterations = 500;  ///< PANOC iterations per step, over all ALM rounds
   double time_limit = 0.05;  ///< wall-clock budget per step (s)
+  /// The ALM's inner solver: Gauss-Newton with a Riccati QP (few iterations) or PANOC.
+  InnerMethod method = InnerMethod::GaussNewton;
   /// The ALM's schedule and PANOC's inner settings; its tolerances, budgets and clock are
   /// overridden by the fields above.
   AlmParams alm{};
@@ -177,6 +179,11 @@ class Nmpc final : public Controller<Model> {
     alm.constraint_tolerance = p.constraint_tolerance;
     alm.max_inner_iterations = p.max_iterations;
     alm.time_limit = p.time_limit;
+    alm.method = p.method;
+    // Newton's method converges fast near a solution: solving each round to the final
+    // tolerance costs an iteration or two, where a loose first round would cost a whole
+    // extra round when no constraint is active (most steps).
+    if (p.method == InnerMethod::GaussNewton) alm.initial_inner_tolerance = p.tolerance;
     return alm;
   }
 

@@ -160,6 +160,7 @@ class NmpcProblem {
     states_.assign(horizon + 1, State::Zero());
     references_.assign(horizon + 1, Eigen::Vector3d::Zero());
     state_gradients_.assign(horizon + 1, State::Zero());
+    costates_.assign(horizon + 1, State::Zero());
     state_jacobians_.assign(horizon, StateMatrix::Identity());
     input_jacobians_.assign(horizon, InputMatrix::Zero());
     keep_out_radius_sq_.assign(max_spheres, 0.0);
@@ -283,6 +284,58 @@ class NmpcProblem {
         c(i) = keep_out_radius_sq_[j] - (p - stage_centers_[i]).squaredNorm();
       }
     }
+  }
+
+  // ---- the Gauss-Newton model (GaussNewtonSolver, solver/gauss_newton.hpp) ----
+
+  /// Writes grad psi (n) to `grad`, the quadratic model of psi(.; y, rho) at z into `qp`
+  /// (a BoxLqSolver<kNx, kNu>) and returns psi. In the state deviations X_k = x_k - x_k(z):
+  ///   X_{k+1} = A_k X_k + B_k u_k - B_k u_k(z)   (A_k, B_k: f_d's Jacobians on the rollout)
+  ///   Q_k = 2 diag(qp I3, qv I3, 0) + sum_{j active} 4 rho (p_k - c_kj)(p_k - c_kj)'
+  ///   q_k = dpsi/dx_k without the dynamics (the adjoint sweep's stage gradient)
+  ///   R = input_hessian() = 2 r I, plus the dynamics' curvature (add_dynamics_curvature)
+  /// with the terminal weights at k = N; sphere j is active at stage k when
+  /// y_i + rho c_i > 0 (the penalty term's Gauss-Newton Hessian rho grad c grad c'; the
+  /// curvature of c, -2 mu I, is dropped). Stage 0's state terms do not depend on z
+  /// (X_0 = 0) and are left out. With the thrust-attitude Euler model the dynamics'
+  /// curvature is added (add_dynamics_curvature), which makes the model Newton's.
+  template <class Qp>
+  double gauss_newton_model(ConstVectorRef z, ConstVectorRef y, double rho, VectorRef grad,
+                            Qp& qp) const {
+    const double f = rollout_with_jacobians(z);
+    const double psi = f + penalty<true>(y, rho);
+    adjoint_sweep(z, grad);
+    using CrossMatrix = Eigen::Matrix<double, kNu, kNx>;
+    for (int k = 0; k < horizon_; ++k) {
+      const Input u = input(z, k);
+      const State c = -(input_jacobians_[k] * u);
+      StateMatrix q = StateMatrix::Zero();
+      CrossMatrix cross = CrossMatrix::Zero();
+      Eigen::Matrix<double, kNu, kNu> r = input_hessian();
+      if (k > 0) q = gauss_newton_state_hessian(k, weights_.position, weights_.velocity, y, rho);
+      add_dynamics_curvature(k, u, q, cross, r);
+      // The model is quadratic in the deviations (X_k, u_k - u_k(z)); in (X_k, u_k) its
+      // linear terms are the gradients minus the Hessian blocks times u_k(z).
+      const State q_linear =
+          (k > 0 ? state_gradients_[k] : State::Zero()) - cross.transpose() * u;
+      const Input r_input = input_gradient(u) - r * u;
+      qp.set_stage(k, state_jacobians_[k], input_jacobians_[k], c, q, cross, r, q_linear,
+                   r_input);
+    }
+    qp.set_terminal(gauss_newton_state_hessian(horizon_, weights_.terminal_position,
+                                               weights_.terminal_velocity, y, rho),
+                    state_gradients_[horizon_]);
+    return psi;
+  }
+
+  /// The input cost's gradient 2 r (u - u_ref).
+  Input input_gradient(const Input& u) const {
+    return (2.0 * weights_.input) * (u - input_reference_);
+  }
+
+  /// The input cost's Hessian 2 r I (kNu x kNu): exact, the input cost is quadratic.
+  Eigen::Matrix<double, kNu, kNu> input_hessian() const {
+    return (2.0 * weights_.input) * Eigen::Matrix<double, kNu, kNu>::Identity();
   }
 
   // ---- preconditioning (the ALM hands it to PANOC) ----
@@ -421,6 +474,61 @@ class NmpcProblem {
                                input_jacobians_[k]);
   }
 
+  /// The curvature of the dynamics, lambda_{k+1}' d^2 f_d(x_k, u_k), for the thrust-attitude
+  /// model with explicit Euler (its only second derivatives are those of the acceleration
+  /// T (cos phi sin theta, -sin phi, cos phi cos theta) in (phi, theta, T)), added to Q_k,
+  /// S_k and R_k as it is: the model is then the exact Hessian of the cost and dynamics
+  /// (Newton's method, quadratic convergence) and may be indefinite, which the solver meets
+  /// with more damping. Clipping its negative eigenvalues per stage was tried and converged
+  /// slowly (hundreds of iterations on the seed's replay: the clipped curvature is too large
+  /// in the mixed directions). Other models and integrators keep the Gauss-Newton model (the
+  /// double integrator's is exact). Stage 0 would take only the T-T entry, which is zero.
+  template <class CrossMatrix, class InputWeight>
+  void add_dynamics_curvature(int k, const Input& u, StateMatrix& q, CrossMatrix& cross,
+                              InputWeight& r) const {
+    if constexpr (std::is_same_v<Model, ThrustAttitude>) {
+      if (model_.integrator() != Integrator::Euler || k == 0) return;
+      const State& x = states_[k];
+      const Eigen::Vector3d lv = costates_[k + 1].template segment<3>(3);
+      const double ts = model_.sample_time();
+      const double cphi = std::cos(x(6)), sphi = std::sin(x(6));
+      const double cth = std::cos(x(7)), sth = std::sin(x(7));
+      const double thrust = u(0);
+      Eigen::Matrix3d m;  // in (phi, theta, T)
+      m(0, 0) = ts * thrust * (-cphi * sth * lv(0) + sphi * lv(1) - cphi * cth * lv(2));
+      m(1, 1) = ts * thrust * (-cphi * sth * lv(0) - cphi * cth * lv(2));
+      m(0, 1) = ts * thrust * (-sphi * cth * lv(0) + sphi * sth * lv(2));
+      m(0, 2) = ts * (-sphi * sth * lv(0) - cphi * lv(1) - sphi * cth * lv(2));
+      m(1, 2) = ts * (cphi * cth * lv(0) - cphi * sth * lv(2));
+      m(2, 2) = 0.0;
+      m(1, 0) = m(0, 1);
+      m(2, 0) = m(0, 2);
+      m(2, 1) = m(1, 2);
+      q.template block<2, 2>(6, 6) += m.template topLeftCorner<2, 2>();
+      cross.template block<1, 2>(0, 6) += m.template block<1, 2>(2, 0);
+      r(0, 0) += m(2, 2);
+    } else {
+      (void)k, (void)u, (void)q, (void)cross, (void)r;
+    }
+  }
+
+  /// Q_k of gauss_newton_model at the stored state x_k (k >= 1).
+  StateMatrix gauss_newton_state_hessian(int k, double position_weight, double velocity_weight,
+                                         ConstVectorRef y, double rho) const {
+    StateMatrix q = StateMatrix::Zero();
+    q.diagonal().template head<3>().setConstant(2.0 * position_weight);
+    q.diagonal().template segment<3>(3).setConstant(2.0 * velocity_weight);
+    const Eigen::Vector3d p = states_[k].template head<3>();
+    for (int j = 0; j < num_spheres_; ++j) {
+      const int i = constraint_index(k, j);
+      const Eigen::Vector3d offset = p - stage_centers_[i];
+      if (y(i) + rho * (keep_out_radius_sq_[j] - offset.squaredNorm()) > 0.0) {
+        q.template topLeftCorner<3, 3>().noalias() += (4.0 * rho) * offset * offset.transpose();
+      }
+    }
+    return q;
+  }
+
   /// The augmented-Lagrangian term 1/(2 rho) sum_i (max(0, y_i + rho c_i)^2 - y_i^2) at the
   /// stored states. With kAddGradient it also adds, per stage k, the gradient of that term
   /// with respect to p_k, sum_j mu_kj dc_kj/dp_k = -2 sum_j mu_kj (p_k - c_kj), into the
@@ -452,7 +560,9 @@ class NmpcProblem {
     State lambda = state_gradients_[horizon_];  // dpsi/dx_{k+1}, from k = N-1 down to 0
     State state_part;  // A_k' lambda
     Input input_part;  // B_k' lambda
+    costates_[horizon_] = lambda;
     for (int k = horizon_ - 1; k >= 0; --k) {
+      costates_[k + 1] = lambda;
       transposed_products(k, lambda, state_part, input_part);
       grad.template segment<kNu>(kNu * k) =
           (2.0 * weights_.input) * (input(z, k) - input_reference_) + input_part;
@@ -490,6 +600,7 @@ class NmpcProblem {
   mutable std::vector<State> states_;              // N + 1: x_0..x_N
   mutable std::vector<StateMatrix> state_jacobians_;  // N: A_k (nx x nx)
   mutable std::vector<InputMatrix> input_jacobians_;  // N: B_k (nx x nu)
+  mutable std::vector<State> costates_;            // N + 1: lambda_k = dpsi/dx_k (index 0 unused), by the adjoint sweep
   mutable std::vector<State> state_gradients_;     // N + 1: dpsi/dx_k excluding the dynamics (index 0 unused)
 };
 

@@ -36,14 +36,23 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <stdexcept>
 #include <string>
+#include <variant>
 
+#include "sidestep/solver/gauss_newton.hpp"
 #include "sidestep/solver/panoc.hpp"
 #include "sidestep/solver/problem.hpp"
 #include "sidestep/solver/status.hpp"
 
 namespace sidestep {
+
+/// The inner solver of the ALM's rounds.
+enum class InnerMethod {
+  Panoc,        ///< PANOC with L-BFGS over the box (any AlmProblem)
+  GaussNewton,  ///< projected Gauss-Newton with a Riccati QP (a GaussNewtonProblem only)
+};
 
 struct AlmParams {
   /// Target inner tolerance: the fixed-point residual of psi, i.e. the KKT stationarity
@@ -73,9 +82,13 @@ struct AlmParams {
   /// Multipliers are kept in [0, max_multiplier] (> 0), a safeguard against divergence on
   /// infeasible problems (alpaqa's M).
   double max_multiplier = 1e12;
+  /// Which solver minimises psi in each round.
+  InnerMethod method = InnerMethod::Panoc;
   /// The inner PANOC's parameters (L-BFGS memory, line search, ...). Its tolerance,
   /// max_iterations and time_limit are ignored: the ALM sets them per inner solve.
   PanocParams inner;
+  /// The inner Gauss-Newton's parameters (with method == GaussNewton).
+  GaussNewtonParams gauss_newton;
 };
 
 /// Throws std::invalid_argument naming the first bad field.
@@ -105,6 +118,7 @@ inline void validate(const AlmParams& params) {
   if (!(params.inner_tolerance_factor > 0.0 && params.inner_tolerance_factor <= 1.0))
     fail("inner_tolerance_factor", "in (0, 1]", params.inner_tolerance_factor);
   if (!(params.max_multiplier > 0.0)) fail("max_multiplier", "> 0", params.max_multiplier);
+  validate(params.gauss_newton);
   PanocParams inner = params.inner;
   // The ALM overrides these three per call; only the others must be valid.
   inner.tolerance = 1.0;
@@ -133,6 +147,17 @@ struct AlmStats {
   PanocStats last_inner;  ///< the last inner solve's statistics
 };
 
+namespace detail {
+template <class P, bool = GaussNewtonProblem<P>>
+struct GaussNewtonInner {
+  using type = std::monostate;  // the problem has no Gauss-Newton model
+};
+template <class P>
+struct GaussNewtonInner<P, true> {
+  using type = std::optional<GaussNewtonSolver<P::kNx, P::kNu>>;
+};
+}  // namespace detail
+
 template <AlmProblem P>
 class AlmSolver {
  public:
@@ -154,6 +179,18 @@ class AlmSolver {
     constraint_values_.setZero(max_constraints);
     num_multipliers_ = max_constraints;
     penalty_ = params_.initial_penalty;
+    if (params_.method == InnerMethod::GaussNewton) {
+      if constexpr (GaussNewtonProblem<P>) {
+        if (num_variables % P::kNu != 0 || num_variables == 0) {
+          throw std::invalid_argument("AlmSolver: Gauss-Newton needs n = nu N (got n = " +
+                                      std::to_string(num_variables) + ")");
+        }
+        gauss_newton_.emplace(num_variables / P::kNu, params_.gauss_newton);
+      } else {
+        throw std::invalid_argument(
+            "AlmSolver: method GaussNewton needs a problem with a Gauss-Newton model");
+      }
+    }
   }
 
   /// Sized for `problem` (n and its current m).
@@ -168,6 +205,9 @@ class AlmSolver {
   void reset() {
     multipliers_.setZero();
     penalty_ = params_.initial_penalty;
+    if constexpr (GaussNewtonProblem<P>) {
+      if (gauss_newton_) gauss_newton_->reset();
+    }
   }
 
   /// The multipliers y (>= 0) of the last solve's constraints (its m entries, in the
@@ -220,6 +260,7 @@ class AlmSolver {
 
   AlmParams params_;
   PanocSolver panoc_;
+  typename detail::GaussNewtonInner<P>::type gauss_newton_;  // engaged with method GaussNewton
   Eigen::VectorXd multipliers_;        // max_constraints: y (the first num_multipliers_ used)
   Eigen::VectorXd constraint_values_;  // max_constraints: c(z)
   Eigen::VectorXd scaling_;            // n: the problem's variable scaling, if it has one
@@ -284,9 +325,16 @@ AlmStats AlmSolver<P>::solve(const P& problem, VectorRef z) {
     // Later rounds keep the L-BFGS pairs: psi changed only through y and rho.
     PanocWarmStart warm;
     warm.keep_lbfgs = outer > 0;
-    const PanocStats inner = panoc_.solve(
-        objective, lower, upper, z,
-        PanocLimits{inner_tolerance, std::max(remaining_iterations, 0), remaining_time}, warm);
+    const PanocLimits limits{inner_tolerance, std::max(remaining_iterations, 0), remaining_time};
+    PanocStats inner;
+    bool solved = false;
+    if constexpr (GaussNewtonProblem<P>) {
+      if (gauss_newton_ && gauss_newton_->num_variables() == n) {
+        inner = gauss_newton_->solve(problem, y, penalty_, z, limits);
+        solved = true;
+      }
+    }
+    if (!solved) inner = panoc_.solve(objective, lower, upper, z, limits, warm);
     ++stats.outer_iterations;
     stats.inner_iterations += inner.iterations;
     stats.residual = inner.residual;

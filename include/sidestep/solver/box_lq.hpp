@@ -1,10 +1,13 @@
 #pragma once
-// Exact solver for the box-input-constrained, time-invariant linear-quadratic OCP (the
-// linear MPC's QP):
+// Exact solver for the box-input-constrained linear-quadratic OCP (the linear MPC's QP,
+// and the Gauss-Newton subproblem of the NMPC, solver/gauss_newton.hpp):
 //
-//   minimise  sum_{k=0}^{N-1} [ 1/2 x_k'Q x_k + q'x_k + 1/2 u_k'R u_k + r'u_k ]
-//             + 1/2 x_N'Q_N x_N + q_N'x_N
-//   s.t.      x_{k+1} = A x_k + B u_k,   x_0 given,   u_min <= u_k <= u_max.
+//   minimise  sum_{k=0}^{N-1} [ 1/2 x_k'Q_k x_k + u_k'S_k x_k + 1/2 u_k'R_k u_k
+//                                + q_k'x_k + r_k'u_k ]  +  1/2 x_N'Q_N x_N + q_N'x_N
+//   s.t.      x_{k+1} = A_k x_k + B_k u_k + c_k,   x_0 given,   u_min <= u_k <= u_max.
+//
+// The constructor takes a time-invariant problem (A, B, Q, R, S = 0, c = 0, as the linear
+// MPC has); set_stage() and set_terminal() make it time-varying, stage by stage.
 //
 // Method: a primal active-set method on the inputs alone whose steps are Riccati sweeps,
 // accelerated by projected-Newton steps (Bertsekas 1982; the boxQP of Tassa, Mansard and
@@ -38,9 +41,10 @@
 //   minimiser of that face; if every held component has a multiplier of the right sign,
 //   the point satisfies the KKT conditions exactly (to rounding) and the solve ends.
 // - The Riccati factorisation depends only on which components are free at each stage,
-//   not on x_0, the linear terms or the bound values. It is cached stage by stage (stage k
-//   is reused while the free sets of stages k..N-1 are unchanged), across iterations and
-//   across solves: in a closed loop with a steady active set a solve is products only.
+//   not on x_0, the linear terms, c_k or the bound values. It is cached stage by stage
+//   (stage k is reused while the free sets and data of stages k..N-1 are unchanged), across
+//   iterations and across solves: in a closed loop with a steady active set a solve is
+//   products only. set_stage(k) invalidates the cache of stages 0..k.
 //
 // Setup (the constructor) validates and allocates; solve() allocates nothing, throws
 // nothing and returns a status.
@@ -146,6 +150,16 @@ class BoxLqSolver {
     factor_mask_.resize(n);
     cost_to_go_[n] = problem_.q_terminal;
     factor_valid_from_ = problem_.horizon;
+    a_.assign(n, problem_.a);
+    b_.assign(n, problem_.b);
+    q_.assign(n, problem_.q);
+    r_.assign(n, problem_.r);
+    proximal_center_.assign(n, Input::Zero());
+    s_.assign(n, GainMatrix::Zero());
+    affine_.assign(n, State::Zero());
+    q_linear_.assign(n, State::Zero());
+    r_linear_.assign(n, Input::Zero());
+    q_terminal_linear_.setZero();
     for (auto& x : states_) x.setZero();
     cold_start();
   }
@@ -153,20 +167,34 @@ class BoxLqSolver {
   /// Solves from the stored initial guess (the last solution, or what cold_start,
   /// warm_start or shift_warm_start left), projected onto the box. Afterwards inputs(),
   /// states() and gradient() hold the result. Never throws, never allocates.
+  /// The same linear terms q, r at every stage (the time-invariant problem's form).
   Stats solve(const State& x0, const LinearCost& linear) noexcept {
+    if (!linear.q.allFinite() || !linear.r.allFinite() || !linear.q_terminal.allFinite()) {
+      Stats stats;
+      stats.status = SolverStatus::NotFinite;
+      return stats;
+    }
+    std::fill(q_linear_.begin(), q_linear_.end(), linear.q);
+    std::fill(r_linear_.begin(), r_linear_.end(), linear.r);
+    q_terminal_linear_ = linear.q_terminal;
+    return solve(x0);
+  }
+
+  /// Solves with the stage data and linear terms last given to set_stage() / set_terminal()
+  /// (or the constructor's and the last LinearCost). Non-finite stage data give NotFinite.
+  Stats solve(const State& x0) noexcept {
     Stats stats;
     if (bounds_crossed_) {
       stats.status = SolverStatus::Infeasible;
       return stats;
     }
-    if (!x0.allFinite() || !linear.q.allFinite() || !linear.r.allFinite() ||
-        !linear.q_terminal.allFinite()) {
+    if (!x0.allFinite()) {
       stats.status = SolverStatus::NotFinite;
       return stats;
     }
     for (auto& u : inputs_) u = project(u.allFinite() ? u : Input::Zero());
     rollout(x0);
-    evaluate_gradient(linear);
+    evaluate_gradient();
 
     // The working set starts as the components on a bound with the gradient pushing
     // outwards, so a warm start brings its active set with it.
@@ -198,12 +226,12 @@ class BoxLqSolver {
         stats.status = SolverStatus::MaxIterations;
         break;
       }
-      const Step step = take_step(x0, linear);
+      const Step step = take_step(x0);
       if (step == Step::NotFinite) {
         stats.status = SolverStatus::NotFinite;
         return stats;
       }
-      evaluate_gradient(linear);
+      evaluate_gradient();
       // A face minimiser whose held components all have right-signed multipliers is the
       // optimum. Otherwise the working set follows the step taken: after a full Newton
       // step or a projected one it is re-derived from the gradient (releasing the wrong-
@@ -212,7 +240,7 @@ class BoxLqSolver {
       exact = step == Step::FullNewton && held_components_optimal();
       if (step != Step::ToBound) hold_by_gradient();
     }
-    stats.cost = cost(linear);
+    stats.cost = cost();
     return stats;
   }
 
@@ -239,6 +267,80 @@ class BoxLqSolver {
   void shift_warm_start() noexcept {
     for (std::size_t k = 0; k + 1 < inputs_.size(); ++k) inputs_[k] = inputs_[k + 1];
   }
+
+  /// Makes stage k (0..N-1) x_{k+1} = A x_k + B u_k + c with the stage cost
+  /// 1/2 x'Q x + q'x + 1/2 u'R u + r'u (R stays the problem's). Not validated: Q must be
+  /// symmetric positive semidefinite; non-finite data make the next solve return NotFinite.
+  /// Invalidates the cached factorisation of stages 0..k.
+  void set_stage(int k, const StateMatrix& a, const InputMatrix& b, const State& c,
+                 const StateMatrix& q, const State& q_linear, const Input& r_linear) noexcept {
+    set_stage(k, a, b, c, q, GainMatrix::Zero(), problem_.r, q_linear, r_linear);
+  }
+
+  /// The same with a cross term u'S x (S: nu x nx) and a stage input weight R_k; the stage
+  /// Hessian [Q S'; S R_k] must be PSD and R_k + B'P B positive definite.
+  void set_stage(int k, const StateMatrix& a, const InputMatrix& b, const State& c,
+                 const StateMatrix& q, const GainMatrix& s, const InputWeight& r,
+                 const State& q_linear, const Input& r_linear) noexcept {
+    const auto stage = static_cast<std::size_t>(k);
+    s_[stage] = s;
+    r_[stage] = r;
+    a_[stage] = a;
+    b_[stage] = b;
+    affine_[stage] = c;
+    q_[stage] = q;
+    q_linear_[stage] = q_linear;
+    r_linear_[stage] = r_linear;
+    factor_valid_from_ = std::max(factor_valid_from_, k + 1);
+  }
+
+  /// The terminal cost 1/2 x_N'Q_N x_N + q_N'x_N (Q_N symmetric PSD, not validated).
+  /// Invalidates the whole cached factorisation.
+  void set_terminal(const StateMatrix& q_terminal, const State& q_terminal_linear) noexcept {
+    problem_.q_terminal = q_terminal;
+    q_terminal_linear_ = q_terminal_linear;
+    cost_to_go_[inputs_.size()] = q_terminal;
+    factor_valid_from_ = problem_.horizon;
+  }
+
+  const Input& stage_input_linear(int k) const { return r_linear_[static_cast<std::size_t>(k)]; }
+
+  /// Replaces R (symmetric positive definite, not validated: an indefinite one makes the
+  /// next solve return NotFinite). Invalidates the whole cached factorisation.
+  void set_input_weight(const InputWeight& r) noexcept {
+    problem_.r = r;
+    std::fill(r_.begin(), r_.end(), r);
+    factor_valid_from_ = problem_.horizon;
+  }
+
+  /// Adds the proximal term weight/2 sum_k ||u_k - center_k||^2 to the objective (weight >= 0,
+  /// N centres; weight 0 removes it): a Levenberg-Marquardt damping that leaves the
+  /// gradient at the centre unchanged. A new weight invalidates the cached factorisation.
+  void set_proximal(double weight, std::span<const Input> center) noexcept {
+    if (weight != proximal_weight_) factor_valid_from_ = problem_.horizon;
+    proximal_weight_ = weight;
+    for (std::size_t k = 0; k < proximal_center_.size() && k < center.size(); ++k) {
+      proximal_center_[k] = center[k];
+    }
+  }
+
+  /// s'H s for a step s of the inputs (N stages), H the QP's Hessian in the inputs (with the
+  /// proximal term), by simulating the step's own state response: no cancellation, unlike a
+  /// difference of two objective values.
+  double curvature(std::span<const Input> step) const noexcept {
+    double total = 0.0;
+    State state_step = State::Zero();
+    for (std::size_t k = 0; k < inputs_.size() && k < step.size(); ++k) {
+      const Input& s = step[k];
+      total += state_step.dot(q_[k] * state_step) + s.dot(r_[k] * s + 2.0 * (s_[k] * state_step)) +
+               proximal_weight_ * s.squaredNorm();
+      state_step = a_[k] * state_step + b_[k] * s;
+    }
+    return total + state_step.dot(problem_.q_terminal * state_step);
+  }
+
+  /// R_k and r_k of stage k, as last set (without the proximal term).
+  const InputWeight& stage_input_weight(int k) const { return r_[static_cast<std::size_t>(k)]; }
 
   /// Changes the box without re-validating; crossed or NaN bounds make the next solve
   /// return SolverStatus::Infeasible (the constructor throws for them instead).
@@ -337,19 +439,22 @@ class BoxLqSolver {
   void rollout(const State& x0) {
     states_[0] = x0;
     for (std::size_t k = 0; k < inputs_.size(); ++k) {
-      states_[k + 1] = problem_.a * states_[k] + problem_.b * inputs_[k];
+      states_[k + 1] = a_[k] * states_[k] + b_[k] * inputs_[k] + affine_[k];
     }
   }
 
   // gradient_ = grad_u f at (inputs_, states_) by the adjoint (costate) recursion
-  // lambda_N = Q_N x_N + q_N, lambda_k = Q x_k + q + A' lambda_{k+1},
-  // grad_{u_k} f = R u_k + r + B' lambda_{k+1}.
-  void evaluate_gradient(const LinearCost& linear) {
+  // lambda_N = Q_N x_N + q_N, lambda_k = Q_k x_k + q_k + A_k' lambda_{k+1},
+  // grad_{u_k} f = R u_k + r_k + B_k' lambda_{k+1}.
+  void evaluate_gradient() {
     const std::size_t n = inputs_.size();
-    State costate = problem_.q_terminal * states_[n] + linear.q_terminal;
+    State costate = problem_.q_terminal * states_[n] + q_terminal_linear_;
     for (std::size_t k = n; k-- > 0;) {
-      gradient_[k] = problem_.r * inputs_[k] + linear.r + problem_.b.transpose() * costate;
-      const State previous = problem_.q * states_[k] + linear.q + problem_.a.transpose() * costate;
+      gradient_[k] = r_[k] * inputs_[k] + s_[k] * states_[k] + r_linear_[k] +
+                     b_[k].transpose() * costate +
+                     proximal_weight_ * (inputs_[k] - proximal_center_[k]);
+      const State previous = q_[k] * states_[k] + s_[k].transpose() * inputs_[k] + q_linear_[k] +
+                             a_[k].transpose() * costate;
       costate = previous;
     }
   }
@@ -454,9 +559,10 @@ class BoxLqSolver {
       }
       const Input input_step = trial_inputs_[k] - u;
       slope += gradient_[k].dot(input_step);
-      curvature += state_step.dot(problem_.q * state_step) +
-                   input_step.dot(problem_.r * input_step);
-      state_step = problem_.a * state_step + problem_.b * input_step;
+      curvature += state_step.dot(q_[k] * state_step) +
+                   input_step.dot(r_[k] * input_step + 2.0 * (s_[k] * state_step)) +
+                   proximal_weight_ * input_step.squaredNorm();
+      state_step = a_[k] * state_step + b_[k] * input_step;
     }
     curvature += state_step.dot(problem_.q_terminal * state_step);
     return slope + 0.5 * curvature;
@@ -467,11 +573,11 @@ class BoxLqSolver {
   // bound (b). A Newton step that leaves the box at once (alpha = 0: a free component on
   // its bound with the step pointing out) only grows the working set and is redone; that
   // happens at most once per component.
-  Step take_step(const State& x0, const LinearCost& linear) {
+  Step take_step(const State& x0) {
     double alpha = 0.0;
     for (;;) {
       if (!factorise()) return Step::NotFinite;
-      newton_step(linear);
+      newton_step();
       alpha = step_to_first_bound();
       if (alpha > 0.0 || !hold_blocking(0.0)) break;
     }
@@ -531,10 +637,13 @@ class BoxLqSolver {
   // P_k = Q + A'PA - G_F' H_FF^{-1} G_F.
   bool factorise_stage(std::size_t k) {
     const StateMatrix& p_next = cost_to_go_[k + 1];
-    const InputMatrix pb = p_next * problem_.b;
-    const StateMatrix pa = p_next * problem_.a;
-    const InputWeight h = problem_.r + problem_.b.transpose() * pb;
-    const GainMatrix g = pb.transpose() * problem_.a;
+    const StateMatrix& a = a_[k];
+    const InputMatrix& b = b_[k];
+    const InputMatrix pb = p_next * b;
+    const StateMatrix pa = p_next * a;
+    InputWeight h = r_[k] + b.transpose() * pb;
+    h.diagonal().array() += proximal_weight_;
+    const GainMatrix g = s_[k] + pb.transpose() * a;
     const Mask mask = free_mask_[k];
 
     // H with held rows/columns replaced by those of the identity: its inverse is H_FF^{-1}
@@ -557,7 +666,7 @@ class BoxLqSolver {
       h_inverse.col(i).setZero();
     }
     const GainMatrix gain = -h_inverse * g_free;
-    const StateMatrix p = problem_.q + problem_.a.transpose() * pa + g_free.transpose() * gain;
+    const StateMatrix p = q_[k] + a.transpose() * pa + g_free.transpose() * gain;
     cost_to_go_[k] = 0.5 * (p + p.transpose());
     hessian_inverse_[k] = h_inverse;
     gain_[k] = gain;
@@ -571,43 +680,60 @@ class BoxLqSolver {
   // rounding errors scale with the step, and a second step refines a first (iterative
   // refinement). Backward: e = R u_k + r + B'p_{k+1} on F, feedforward -H_FF^{-1} e,
   // p_k = Q x_k + q + A'p_{k+1} + K'e. Forward: du_k = K dx_k + feedforward.
-  void newton_step(const LinearCost& linear) {
+  void newton_step() {
     const std::size_t n = inputs_.size();
-    State cost_to_go_linear = problem_.q_terminal * states_[n] + linear.q_terminal;  // p_{k+1}
+    State cost_to_go_linear = problem_.q_terminal * states_[n] + q_terminal_linear_;  // p_{k+1}
     for (std::size_t k = n; k-- > 0;) {
-      Input e = problem_.r * inputs_[k] + linear.r + problem_.b.transpose() * cost_to_go_linear;
+      Input e = r_[k] * inputs_[k] + s_[k] * states_[k] + r_linear_[k] +
+                b_[k].transpose() * cost_to_go_linear +
+                proximal_weight_ * (inputs_[k] - proximal_center_[k]);
       for (int i = 0; i < NU; ++i) {
         if (!is_free(free_mask_[k], i)) e(i) = 0.0;
       }
       feedforward_[k] = -hessian_inverse_[k] * e;
-      const State previous = problem_.q * states_[k] + linear.q +
-                             problem_.a.transpose() * cost_to_go_linear + gain_[k].transpose() * e;
+      const State previous = q_[k] * states_[k] + s_[k].transpose() * inputs_[k] + q_linear_[k] +
+                             a_[k].transpose() * cost_to_go_linear + gain_[k].transpose() * e;
       cost_to_go_linear = previous;
     }
     State state_step = State::Zero();
     for (std::size_t k = 0; k < n; ++k) {
       step_[k] = gain_[k] * state_step + feedforward_[k];
-      state_step = problem_.a * state_step + problem_.b * step_[k];
+      state_step = a_[k] * state_step + b_[k] * step_[k];
     }
   }
 
-  double cost(const LinearCost& linear) const {
+  double cost() const {
     const std::size_t n = inputs_.size();
     double total = 0.0;
     for (std::size_t k = 0; k < n; ++k) {
       const State& x = states_[k];
       const Input& u = inputs_[k];
-      total += 0.5 * x.dot(problem_.q * x) + linear.q.dot(x) + 0.5 * u.dot(problem_.r * u) +
-               linear.r.dot(u);
+      total += 0.5 * x.dot(q_[k] * x) + u.dot(s_[k] * x) + q_linear_[k].dot(x) +
+               0.5 * u.dot(r_[k] * u) + r_linear_[k].dot(u) +
+               0.5 * proximal_weight_ * (u - proximal_center_[k]).squaredNorm();
     }
     const State& x_n = states_[n];
-    return total + 0.5 * x_n.dot(problem_.q_terminal * x_n) + linear.q_terminal.dot(x_n);
+    return total + 0.5 * x_n.dot(problem_.q_terminal * x_n) + q_terminal_linear_.dot(x_n);
   }
 
   Problem problem_;
   Params params_;
   bool regularised_ = false;
   bool bounds_crossed_ = false;
+
+  // Stage data (time-varying after set_stage; the constructor's problem repeated otherwise)
+  // and linear terms.
+  std::vector<StateMatrix> a_;       // A_k, N
+  std::vector<InputMatrix> b_;       // B_k, N
+  std::vector<State> affine_;        // c_k, N
+  std::vector<StateMatrix> q_;       // Q_k, N
+  std::vector<InputWeight> r_;       // R_k, N
+  std::vector<GainMatrix> s_;        // S_k (nu x nx), N
+  std::vector<Input> proximal_center_;  // N: the proximal term's centres
+  double proximal_weight_ = 0.0;        // its weight (0: none)
+  std::vector<State> q_linear_;      // q_k, N
+  std::vector<Input> r_linear_;      // r_k, N
+  State q_terminal_linear_ = State::Zero();  // q_N
 
   // Iterate and result.
   std::vector<Input> inputs_;     // u_k, N

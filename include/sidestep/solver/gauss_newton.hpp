@@ -1,0 +1,291 @@
+#pragma once
+// Projected (Gauss-)Newton for box-constrained optimal control problems in single shooting,
+// the NMPC's default inner solver beside PANOC (the ALM calls either):
+//
+//   minimise psi(u)  subject to  u_min <= u_k <= u_max,   u = [u_0; ...; u_{N-1}],
+//
+// where psi is a sum of stage terms of the states x_{k+1} = f_d(x_k, u_k) (x_0 given) and
+// of the inputs. At an iterate u-bar the problem supplies psi, grad psi and a quadratic
+// model of psi in stage form: the dynamics linearised along the rollout (A_k, B_k), the
+// stage gradients and stage Hessians (Q_k, S_k, R_k). With Gauss-Newton Hessians (J'J of
+// the residuals) the model is convex; with the curvature of the dynamics added (the NMPC
+// does for its thrust-attitude Euler model) it is Newton's model and may be indefinite. In
+// the deviations X_k = x_k - x-bar_k it is a box-input LQ problem,
+//
+//   X_{k+1} = A_k X_k + B_k u_k - B_k u-bar_k,   X_0 = 0,
+//   m(u) = sum_k [ 1/2 X_k'Q_k X_k + u_k'S_k X_k + 1/2 u_k'R_k u_k + q_k'X_k + r_k'u_k ]
+//          + terminal,
+//
+// whose minimiser over the box BoxLqSolver finds exactly (an active-set method with
+// Riccati steps, O(N) per step; a Riccati factorisation fails when the model is not convex
+// on a face, which is how non-convexity is detected). The step d = u* - u-bar is a descent
+// direction for psi, and every iterate stays in the box (the box is convex and u* is in it).
+//
+// Why: the NMPC's tracking cost is a sum of squares of residuals that are smooth in the
+// inputs, so Newton converges in a few iterations where a first-order method (PANOC with
+// L-BFGS) needs hundreds on this badly conditioned problem (the inputs reach the positions
+// through two integrations): on the seed's replay at N = 20, PANOC left 140 of 500 steps at
+// its 500-iteration budget, this solver none (bench/bench_nmpc.cpp). Plain Gauss-Newton was
+// tried first and converged linearly and slowly from the seed's tilted start (the dropped
+// curvature T d^2(attitude) lambda dominates where the position error is large). It is the
+// structure acados exploits (SQP with a Riccati QP, Verschueren et al. 2021); here the
+// obstacle constraints stay in the ALM, so the QP has only the input box.
+//
+// A Levenberg-Marquardt term lm/2 ||u - u-bar||^2 is added to the model (its gradient at
+// u-bar is zero, so the model's gradient stays exact). With a zero input weight many
+// directions barely enter the cost and the undamped step overshoots far along them; lm is
+// adapted by the ratio of the actual to the predicted decrease (Nielsen 1999): a step is
+// taken when psi decreased by at least `acceptance` of the prediction, lm shrinks when the
+// prediction was good and grows (and the QP is solved again) when the step is rejected or
+// the damped model is not convex (then by 10 at once). lm is kept from one solve to the next (the MPC's problems are alike); reset() forgets it.
+// Every QP solve counts as an iteration of the budget.
+//
+// Stopping: ||u - P(u - grad psi)||_inf <= tolerance (the projected-gradient residual, the
+// KKT stationarity residual of the box-constrained problem), the iteration budget or the
+// clock. Statistics are returned in a PanocStats (iterations, residual, cost, elapsed,
+// cost_evaluations, gradient_evaluations), so that the ALM treats both inner solvers alike.
+//
+// Header-only. Workspaces are sized in the constructor; solve() allocates nothing and
+// never throws.
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <concepts>
+#include <limits>
+#include <span>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "sidestep/solver/box_lq.hpp"
+#include "sidestep/solver/panoc.hpp"
+#include "sidestep/solver/problem.hpp"
+#include "sidestep/solver/status.hpp"
+
+namespace sidestep {
+
+struct GaussNewtonParams {
+  /// Levenberg-Marquardt weight lm on ||u - u-bar||^2 / 2 at the first solve (and after
+  /// reset()), in the units of the input Hessian; later solves start from the last one.
+  double initial_damping = 1e-3;
+  double min_damping = 1e-8;  ///< lower bound of lm (> 0)
+  double max_damping = 1e8;   ///< upper bound of lm (>= min_damping)
+  /// A step is taken when the actual decrease of psi is at least this fraction of the
+  /// damped model's predicted decrease (in (0, 1)); otherwise lm grows and the QP is solved
+  /// again.
+  double acceptance = 1e-3;
+  /// Active-set steps per QP (>= 1).
+  int max_qp_iterations = 50;
+};
+
+/// Throws std::invalid_argument naming the first bad field.
+inline void validate(const GaussNewtonParams& params) {
+  auto fail = [](const char* field, const char* rule, double value) {
+    throw std::invalid_argument(std::string("GaussNewtonParams.") + field + " must be " + rule +
+                                " (got " + std::to_string(value) + ")");
+  };
+  if (!(params.min_damping > 0.0) || !std::isfinite(params.min_damping))
+    fail("min_damping", "finite and > 0", params.min_damping);
+  if (!(params.max_damping >= params.min_damping) || !std::isfinite(params.max_damping))
+    fail("max_damping", "finite and >= min_damping", params.max_damping);
+  if (!(params.initial_damping >= params.min_damping && params.initial_damping <= params.max_damping))
+    fail("initial_damping", "in [min_damping, max_damping]", params.initial_damping);
+  if (!(params.acceptance > 0.0 && params.acceptance < 1.0))
+    fail("acceptance", "in (0, 1)", params.acceptance);
+  if (params.max_qp_iterations < 1) fail("max_qp_iterations", ">= 1", params.max_qp_iterations);
+}
+
+/// A problem Gauss-Newton can solve: an AlmProblem over stacked inputs (n = kNu N) that
+/// also writes its Gauss-Newton model at z into a BoxLqSolver (set_stage for every stage,
+/// set_terminal), returning psi and writing grad psi.
+template <class P>
+concept GaussNewtonProblem =
+    AlmProblem<P> && requires(const P& p, ConstVectorRef z, ConstVectorRef y, double rho,
+                              VectorRef grad, BoxLqSolver<P::kNx, P::kNu>& model) {
+      { p.gauss_newton_model(z, y, rho, grad, model) } -> std::convertible_to<double>;
+      { p.horizon() } -> std::convertible_to<int>;
+    };
+
+template <int NX, int NU>
+class GaussNewtonSolver {
+ public:
+  using Clock = std::chrono::steady_clock;
+  using Qp = BoxLqSolver<NX, NU>;
+  using State = typename Qp::State;
+  using Input = typename Qp::Input;
+  using InputWeight = typename Qp::InputWeight;
+
+  /// Sizes every workspace for N stages. Throws std::invalid_argument on horizon < 1 or
+  /// bad params.
+  GaussNewtonSolver(int horizon, const GaussNewtonParams& params = {})
+      : params_((validate(params), params)), qp_(qp_problem(horizon), qp_params(params)) {
+    const int n = NU * horizon;
+    gradient_.setZero(n);
+    direction_.setZero(n);
+    trial_.setZero(n);
+    warm_.resize(static_cast<std::size_t>(horizon));
+    steps_.resize(static_cast<std::size_t>(horizon));
+    damping_ = params_.initial_damping;
+  }
+
+  int horizon() const { return qp_.horizon(); }
+  int num_variables() const { return NU * qp_.horizon(); }
+  const GaussNewtonParams& params() const { return params_; }
+
+  /// Minimises psi(.; y, rho) of `problem` from z (n, in/out) over the problem's box, which
+  /// must repeat one input box per stage (else Infeasible). z returns in the box, psi(z) no
+  /// larger than at the start, unless the status is NotFinite or Infeasible.
+  template <GaussNewtonProblem P>
+  PanocStats solve(const P& problem, ConstVectorRef y, double rho, VectorRef z,
+                   const PanocLimits& limits) noexcept {
+    const Clock::time_point start = Clock::now();
+    auto elapsed = [&start] { return std::chrono::duration<double>(Clock::now() - start).count(); };
+    PanocStats stats;
+    auto finish = [&](SolverStatus status) {
+      stats.status = status;
+      stats.elapsed = elapsed();
+      return stats;
+    };
+    const int n = num_variables();
+    const ConstVectorRef lower = problem.lower_bounds();
+    const ConstVectorRef upper = problem.upper_bounds();
+    if (z.size() != n || problem.num_variables() != n || !set_box(lower, upper)) {
+      return finish(SolverStatus::Infeasible);
+    }
+    z = z.cwiseMax(lower).cwiseMin(upper);
+
+    double psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_);
+    ++stats.gradient_evaluations;
+    const State x0 = State::Zero();
+    double growth = 2.0;  // Nielsen's nu: the factor of the next damping increase
+    for (;;) {
+      stats.cost = psi;
+      if (!std::isfinite(psi) || !gradient_.allFinite()) return finish(SolverStatus::NotFinite);
+      stats.residual = (z - (z - gradient_).cwiseMax(lower).cwiseMin(upper))
+                           .template lpNorm<Eigen::Infinity>();
+      if (stats.residual <= limits.tolerance) return finish(SolverStatus::Converged);
+      if (stats.iterations >= limits.max_iterations) return finish(SolverStatus::MaxIterations);
+      if (elapsed() >= limits.time_limit) return finish(SolverStatus::TimeLimit);
+
+      // The damped model: + lm/2 ||u - u-bar||^2, so that grad m(u-bar) = grad psi.
+      const std::span<const Input> start_inputs = as_inputs(z);
+      qp_.set_proximal(damping_, start_inputs);
+      qp_.warm_start(start_inputs);
+      const BoxLqStats qp_stats = qp_.solve(x0);
+      ++stats.iterations;
+      if (qp_stats.status == SolverStatus::Infeasible) return finish(SolverStatus::Infeasible);
+      if (qp_stats.status == SolverStatus::NotFinite) {
+        // The damped model is not convex on a face the QP visited (an indefinite curvature
+        // of the dynamics), or its data are not finite: more damping, as for a rejection.
+        if (!std::isfinite(psi) || damping_ >= params_.max_damping) {
+          return finish(SolverStatus::NotFinite);
+        }
+        ++stats.line_search_backtracks;
+        damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
+        continue;
+      }
+      // Predicted decrease of the damped model, m(u-bar) - m(u*) = -(g'd + 1/2 d'Hd), from
+      // the step itself (a difference of model values would cancel near the solution).
+      for (int k = 0; k < horizon(); ++k) {
+        const auto stage = static_cast<std::size_t>(k);
+        steps_[stage] = qp_.inputs()[stage] - z.template segment<NU>(NU * k);
+        direction_.template segment<NU>(NU * k) = steps_[stage];
+      }
+      const double slope = gradient_.dot(direction_);
+      const double predicted = -(slope + 0.5 * qp_.curvature(steps_));
+      if (!(slope < 0.0) || !(predicted > 0.0)) {
+        // No descent left in floating point: the residual's rounding floor.
+        return finish(SolverStatus::MaxIterations);
+      }
+      trial_ = (z + direction_).cwiseMax(lower).cwiseMin(upper);
+      const double psi_trial = problem.augmented_cost(trial_, y, rho);
+      ++stats.cost_evaluations;
+      // Near the solution the predicted decrease falls below the rounding error of psi, and
+      // psi - psi_trial is noise: such a step is taken when it does not increase psi by more
+      // than that error (Newton's step is then accurate; the residual keeps falling).
+      const double rounding = 1e3 * std::numeric_limits<double>::epsilon() * std::abs(psi);
+      double ratio = (psi - psi_trial) / predicted;
+      if (predicted <= rounding && psi_trial <= psi + rounding) ratio = 1.0;
+      if (!(std::isfinite(psi_trial) && ratio > params_.acceptance)) {
+        // Rejected: more damping (a shorter, more gradient-like step), the same model.
+        ++stats.line_search_backtracks;
+        damping_ = std::min(damping_ * growth, params_.max_damping);
+        growth *= 2.0;
+        continue;
+      }
+      // Accepted (Nielsen 1999): less damping the better the model predicted the decrease.
+      const double shrink = 1.0 - std::pow(2.0 * std::min(ratio, 1.0) - 1.0, 3);
+      damping_ = std::max(damping_ * std::max(1.0 / 3.0, shrink), params_.min_damping);
+      growth = 2.0;
+      z = trial_;
+      psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_);
+      ++stats.gradient_evaluations;
+    }
+  }
+
+  /// Forgets the damping learnt over the previous solves (back to initial_damping).
+  void reset() noexcept { damping_ = params_.initial_damping; }
+  double damping() const { return damping_; }
+
+  /// The gradient at the returned z (valid after a solve that did not end Infeasible).
+  const Eigen::VectorXd& gradient() const { return gradient_; }
+
+ private:
+  /// lm's factor after a QP whose model was not convex (a few such retries per solve
+  /// instead of many halvings: measured on the seed's replay, 16 iterations per step on
+  /// average against 25 with a factor 2).
+  static constexpr double kNotConvexGrowth = 10.0;
+
+  static typename Qp::Problem qp_problem(int horizon) {
+    if (horizon < 1) throw std::invalid_argument("GaussNewtonSolver: horizon must be >= 1");
+    typename Qp::Problem p;
+    p.horizon = horizon;
+    p.q = Qp::StateMatrix::Zero();
+    p.q_terminal = Qp::StateMatrix::Zero();
+    p.r = InputWeight::Identity();
+    return p;
+  }
+
+  static BoxLqParams qp_params(const GaussNewtonParams& params) {
+    BoxLqParams p;
+    p.max_iterations = params.max_qp_iterations;
+    return p;
+  }
+
+  /// The QP's box from the problem's stacked bounds, which must repeat per stage.
+  bool set_box(ConstVectorRef lower, ConstVectorRef upper) noexcept {
+    if (lower.size() != num_variables() || upper.size() != num_variables()) return false;
+    const Input lo = lower.template head<NU>();
+    const Input hi = upper.template head<NU>();
+    for (int k = 1; k < horizon(); ++k) {
+      if (lower.template segment<NU>(NU * k) != lo || upper.template segment<NU>(NU * k) != hi) {
+        return false;
+      }
+    }
+    if (!(lo.array() <= hi.array()).all()) return false;
+    qp_.set_input_bounds(lo, hi);
+    return true;
+  }
+
+  /// The QP warm start: u-bar itself (feasible), one stage per entry.
+  std::span<const Input> as_inputs(ConstVectorRef z) noexcept {
+    for (int k = 0; k < horizon(); ++k) {
+      warm_[static_cast<std::size_t>(k)] = z.template segment<NU>(NU * k);
+    }
+    return warm_;
+  }
+
+
+  GaussNewtonParams params_;
+  Qp qp_;
+  Eigen::VectorXd gradient_;   // n: grad psi at z
+  Eigen::VectorXd direction_;  // n: d = u* - z
+  Eigen::VectorXd trial_;      // n: z + d
+  double damping_ = 0.0;       // lm, kept between solves (reset() forgets it)
+  std::vector<Input> warm_;     // N: z as stages, the QP's warm start
+  std::vector<Input> steps_;    // N: d as stages
+};
+
+}  // namespace sidestep

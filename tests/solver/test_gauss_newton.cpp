@@ -1,0 +1,298 @@
+// The (Gauss-)Newton inner solver on the NMPC's problem, against PANOC (an independent
+// first-order method) run to a tight tolerance on the same problems: the same minimiser,
+// the KKT residual recomputed here from the adjoint gradient, the box held, quadratic
+// convergence near the solution; and with obstacles, through the ALM, the same constrained
+// plan as the ALM around PANOC. Also: budgets, non-finite data and a bad box end a solve
+// with the right status.
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Core>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "sidestep/model/discrete_model.hpp"
+#include "sidestep/model/thrust_attitude.hpp"
+#include "sidestep/ocp/nmpc_problem.hpp"
+#include "sidestep/solver/alm.hpp"
+#include "sidestep/solver/gauss_newton.hpp"
+#include "sidestep/solver/panoc.hpp"
+
+namespace sidestep {
+namespace {
+
+using Problem = NmpcProblem<ThrustAttitude>;
+using Solver = GaussNewtonSolver<ThrustAttitude::kNx, ThrustAttitude::kNu>;
+static_assert(GaussNewtonProblem<Problem>);
+static_assert(GaussNewtonProblem<NmpcProblem<DoubleIntegrator>>);
+
+constexpr int kHorizon = 20;
+
+std::string scientific(double value) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.2e", value);
+  return text;
+}
+
+/// The seed's weights (no input weight: the degenerate case) or all weights non-zero.
+CostWeights weights(bool seed) {
+  CostWeights w;
+  w.position = 3.0;
+  w.terminal_position = 10.0;
+  if (!seed) {
+    w.velocity = 0.3;
+    w.input = 0.1;
+    w.terminal_velocity = 1.0;
+  }
+  return w;
+}
+
+Problem make_problem(bool seed_weights, int max_spheres) {
+  return Problem(DiscreteModel<ThrustAttitude>(ThrustAttitude{}, Integrator::Euler, 0.05),
+                 kHorizon, weights(seed_weights), Eigen::Vector3d(5.0, -0.35, -0.35),
+                 Eigen::Vector3d(13.5, 0.35, 0.35), max_spheres);
+}
+
+/// A flight-like state: p within 6 m of the origin, |v| up to ~2 m/s, attitude up to 1 rad
+/// (the seed starts at roll 1, pitch 0.5), and a target up to 12 m away.
+void random_case(std::mt19937& rng, Problem& problem) {
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  ThrustAttitude::State x;
+  for (int i = 0; i < 8; ++i) x(i) = unit(rng);
+  x.head<3>() *= 6.0;
+  x.segment<3>(3) *= 1.2;
+  x.tail<2>() *= 1.0;
+  problem.set_initial_state(x);
+  problem.set_reference(Eigen::Vector3d(12.0 * unit(rng), 12.0 * unit(rng), 5.0 * unit(rng)));
+}
+
+Eigen::VectorXd hover_plan(const Problem& problem) {
+  Eigen::VectorXd z(problem.num_variables());
+  for (int k = 0; k < kHorizon; ++k) z.segment<3>(3 * k) = problem.model().model().hover_input();
+  return z;
+}
+
+double projected_gradient_residual(const Problem& problem, const Eigen::VectorXd& z) {
+  Eigen::VectorXd g(z.size());
+  const Eigen::VectorXd y(0);
+  problem.augmented_cost_gradient(z, y, 1.0, g);
+  const Eigen::VectorXd projected =
+      (z - g).cwiseMax(problem.lower_bounds()).cwiseMin(problem.upper_bounds());
+  return (z - projected).cwiseAbs().maxCoeff();
+}
+
+struct Objective {  // psi with no constraints, for PANOC
+  const Problem& problem;
+  double cost(ConstVectorRef z) const { return problem.cost(z); }
+  double cost_gradient(ConstVectorRef z, VectorRef g) const {
+    const Eigen::VectorXd y(0);
+    return problem.augmented_cost_gradient(z, y, 1.0, g);
+  }
+};
+
+// From hover, on random flight-like cases with both weight sets: Converged to 1e-8, in the
+// box, the residual recomputed here, and the cost PANOC reaches with 100000 iterations to a
+// 1e-7 residual (Newton's is not higher than PANOC's by more than rounding).
+TEST(GaussNewton, MatchesPanocOnRandomUnconstrainedCases) {
+  std::mt19937 rng(5);
+  int max_iterations = 0, saturated_cases = 0;
+  double worst_gap = 0.0;
+  for (int trial = 0; trial < 24; ++trial) {
+    const bool seed = trial % 2 == 0;
+    Problem problem = make_problem(seed, 0);
+    random_case(rng, problem);
+    Solver solver(kHorizon);
+    Eigen::VectorXd z = hover_plan(problem);
+    const Eigen::VectorXd y(0);
+    const PanocStats stats = solver.solve(problem, y, 1.0, z, PanocLimits{1e-8, 500, 10.0});
+    ASSERT_EQ(stats.status, SolverStatus::Converged)
+        << "trial " << trial << ": " << stats.iterations << " iterations, residual "
+        << stats.residual << ", cost " << stats.cost << ", rejected "
+        << stats.line_search_backtracks;
+    EXPECT_TRUE((z.array() >= problem.lower_bounds().array()).all());
+    EXPECT_TRUE((z.array() <= problem.upper_bounds().array()).all());
+    EXPECT_LE(projected_gradient_residual(problem, z), 1e-8);
+    max_iterations = std::max(max_iterations, stats.iterations);
+    if (((z.array() == problem.lower_bounds().array()) ||
+         (z.array() == problem.upper_bounds().array())).any()) {
+      ++saturated_cases;
+    }
+
+    PanocParams panoc_params;
+    PanocSolver panoc(problem.num_variables(), panoc_params);
+    Eigen::VectorXd w = hover_plan(problem);
+    const PanocStats reference = panoc.solve(Objective{problem}, problem.lower_bounds(),
+                                             problem.upper_bounds(), w,
+                                             PanocLimits{1e-7, 100000, 60.0});
+    ASSERT_EQ(reference.status, SolverStatus::Converged) << "trial " << trial;
+    const double f = problem.cost(z), f_ref = problem.cost(w);
+    const double gap = (f - f_ref) / std::max(1.0, std::abs(f_ref));
+    EXPECT_LE(gap, 1e-9) << "trial " << trial << ": " << f << " vs PANOC " << f_ref;
+    worst_gap = std::max(worst_gap, gap);
+  }
+  EXPECT_GE(saturated_cases, 4) << "the input bounds must bind in some cases";
+  RecordProperty("max_iterations", max_iterations);
+  RecordProperty("worst_cost_gap_over_panoc", scientific(worst_gap));
+}
+
+// Started near a solution (one solve, then a perturbation of 1e-3 per input), it converges
+// back to a 1e-10 residual in a few iterations (QP solves, the retries with more damping
+// included); the Gauss-Newton model without the dynamics' curvature converged linearly and
+// needed hundreds on such problems.
+TEST(GaussNewton, ReconvergesFromAPerturbedSolutionInAFewIterations) {
+  std::mt19937 rng(9);
+  for (int trial = 0; trial < 6; ++trial) {
+    Problem problem = make_problem(false, 0);
+    random_case(rng, problem);
+    Solver solver(kHorizon);
+    Eigen::VectorXd z = hover_plan(problem);
+    const Eigen::VectorXd y(0);
+    ASSERT_EQ(solver.solve(problem, y, 1.0, z, PanocLimits{1e-10, 500, 10.0}).status,
+              SolverStatus::Converged);
+    std::normal_distribution<double> noise(0.0, 1e-3);
+    for (int i = 0; i < z.size(); ++i) z(i) += noise(rng);
+    z = z.cwiseMax(problem.lower_bounds()).cwiseMin(problem.upper_bounds());
+    const PanocStats stats = solver.solve(problem, y, 1.0, z, PanocLimits{1e-10, 500, 10.0});
+    EXPECT_EQ(stats.status, SolverStatus::Converged);
+    EXPECT_LE(stats.iterations, 20) << "trial " << trial;  // 13..17 measured
+  }
+}
+
+// With spheres on the way, the ALM around either inner solver finds the same constrained
+// plan (violation <= 1e-4 m^2, costs equal to 1e-4 relative) or Newton's is the better
+// local minimum.
+TEST(GaussNewton, AlmPlansMatchTheAlmAroundPanocWithObstacles) {
+  std::mt19937 rng(13);
+  int active_cases = 0, infeasible_cases = 0, same_plans = 0;
+  for (int trial = 0; trial < 10; ++trial) {
+    Problem problem = make_problem(true, 2);
+    random_case(rng, problem);
+    ThrustAttitude::State x0 = problem.initial_state();  // mid-flight: slower, less tilted
+    x0.segment<3>(3) *= 0.5;
+    x0.tail<2>() *= 0.2;
+    problem.set_initial_state(x0);
+    // Two spheres near the unconstrained plan's path late in the horizon (stages 14 and 19:
+    // earlier stages cannot move far enough with the tilt limits), one static and one
+    // moving across it, so that the constrained plan must bend around them.
+    {
+      Solver free_solver(kHorizon);
+      Eigen::VectorXd free_plan = hover_plan(problem);
+      const Eigen::VectorXd none(0);
+      free_solver.solve(problem, none, 1.0, free_plan, PanocLimits{1e-6, 500, 10.0});
+      problem.cost(free_plan);  // leaves the predicted states of the free plan
+    }
+    const std::span<const ThrustAttitude::State> path = problem.predicted_states();
+    std::vector<Sphere> spheres(2);
+    spheres[0].center = path[14].head<3>() + Eigen::Vector3d(0.25, -0.2, 0.1);
+    spheres[0].radius = 0.2;
+    spheres[1].velocity = Eigen::Vector3d(0.3, -0.2, 0.0);
+    spheres[1].center = path[19].head<3>() - 0.95 * spheres[1].velocity + Eigen::Vector3d(0, 0.3, 0.2);
+    spheres[1].radius = 0.3;
+    problem.set_obstacles(spheres, 0.0, 0.3);
+
+    AlmParams newton;
+    newton.method = InnerMethod::GaussNewton;
+    newton.tolerance = 1e-7;
+    newton.initial_inner_tolerance = 1e-7;
+    newton.constraint_tolerance = 1e-5;
+    AlmParams first_order = newton;
+    first_order.method = InnerMethod::Panoc;
+    first_order.initial_inner_tolerance = 1e-2;
+    first_order.max_inner_iterations = 200000;
+    AlmSolver<Problem> alm_newton(problem.num_variables(), problem.max_constraints(), newton);
+    AlmSolver<Problem> alm_panoc(problem.num_variables(), problem.max_constraints(), first_order);
+    Eigen::VectorXd z = hover_plan(problem), w = hover_plan(problem);
+    const AlmStats a = alm_newton.solve(problem, z);
+    const AlmStats b = alm_panoc.solve(problem, w);
+    if (b.status != SolverStatus::Converged && b.constraint_violation > 1e-2) {
+      // The sphere cannot be avoided within the tilt limits (both methods stop at the same
+      // violation): not a case for comparing plans.
+      EXPECT_NE(a.status, SolverStatus::Converged);
+      EXPECT_NEAR(a.constraint_violation, b.constraint_violation, 1e-2 * b.constraint_violation);
+      ++infeasible_cases;
+      continue;
+    }
+    ASSERT_EQ(a.status, SolverStatus::Converged)
+        << "trial " << trial << " (PANOC: " << to_string(b.status) << ", violation "
+        << b.constraint_violation << ")" << ": " << a.outer_iterations << " rounds, " << a.inner_iterations
+        << " iterations, residual " << a.residual << ", violation " << a.constraint_violation
+        << ", rho " << a.penalty << ", last inner " << a.last_inner.iterations;
+    ASSERT_EQ(b.status, SolverStatus::Converged) << "trial " << trial;
+    Eigen::VectorXd c(problem.num_constraints());
+    problem.constraints(z, c);
+    EXPECT_LE(c.maxCoeff(), 1e-4);
+    if (c.maxCoeff() > -1e-3) ++active_cases;
+    // The problem is not convex (either side of a sphere): where the two find different
+    // local minima, Newton's must not be the worse one.
+    EXPECT_LE(a.cost, b.cost + 1e-4 * std::abs(b.cost)) << "trial " << trial;
+    if (std::abs(a.cost - b.cost) <= 1e-4 * std::abs(b.cost)) ++same_plans;
+  }
+  EXPECT_GE(active_cases, 5) << "the spheres must bend the plans";
+  EXPECT_LE(infeasible_cases, 3);
+  EXPECT_GE(same_plans, 4);
+}
+
+// Budgets and bad data: the iteration budget and a zero clock end the solve with their
+// status and a plan in the box; a non-finite state gives NotFinite; a box that differs
+// between stages is refused (Infeasible).
+TEST(GaussNewton, BudgetsAndBadDataEndWithTheirStatus) {
+  std::mt19937 rng(3);
+  Problem problem = make_problem(true, 0);
+  random_case(rng, problem);
+  Solver solver(kHorizon);
+  const Eigen::VectorXd y(0);
+  Eigen::VectorXd z = hover_plan(problem);
+  PanocStats stats = solver.solve(problem, y, 1.0, z, PanocLimits{1e-12, 1, 10.0});
+  EXPECT_EQ(stats.status, SolverStatus::MaxIterations);
+  EXPECT_EQ(stats.iterations, 1);
+  EXPECT_TRUE((z.array() >= problem.lower_bounds().array()).all());
+  EXPECT_TRUE((z.array() <= problem.upper_bounds().array()).all());
+
+  z = hover_plan(problem);
+  stats = solver.solve(problem, y, 1.0, z, PanocLimits{1e-12, 500, 0.0});
+  EXPECT_EQ(stats.status, SolverStatus::TimeLimit);
+
+  ThrustAttitude::State bad = problem.initial_state();
+  bad(3) = std::numeric_limits<double>::quiet_NaN();
+  problem.set_initial_state(bad);
+  z = hover_plan(problem);
+  EXPECT_EQ(solver.solve(problem, y, 1.0, z, PanocLimits{1e-8, 500, 10.0}).status,
+            SolverStatus::NotFinite);
+
+  Eigen::VectorXd wrong_size(5);
+  EXPECT_EQ(solver.solve(problem, y, 1.0, wrong_size, PanocLimits{1e-8, 500, 10.0}).status,
+            SolverStatus::Infeasible);
+}
+
+TEST(GaussNewton, RejectsBadParams) {
+  GaussNewtonParams p;
+  p.acceptance = 1.0;
+  EXPECT_THROW(Solver(kHorizon, p), std::invalid_argument);
+  p = {};
+  p.min_damping = 0.0;
+  EXPECT_THROW(Solver(kHorizon, p), std::invalid_argument);
+  EXPECT_THROW(Solver(0), std::invalid_argument);
+  // The ALM refuses Gauss-Newton for a problem without a model.
+  struct NoModel {
+    int num_variables() const { return 1; }
+    int num_constraints() const { return 0; }
+    Eigen::VectorXd lower_bounds() const { return Eigen::VectorXd::Zero(1); }
+    Eigen::VectorXd upper_bounds() const { return Eigen::VectorXd::Ones(1); }
+    double augmented_cost(ConstVectorRef z, ConstVectorRef, double) const { return z(0); }
+    double augmented_cost_gradient(ConstVectorRef z, ConstVectorRef, double, VectorRef g) const {
+      g(0) = 1.0;
+      return z(0);
+    }
+    void constraints(ConstVectorRef, VectorRef) const {}
+  };
+  AlmParams alm;
+  alm.method = InnerMethod::GaussNewton;
+  EXPECT_THROW(AlmSolver<NoModel>(1, 0, alm), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace sidestep
