@@ -29,3 +29,14 @@ foreach(source ${SIDESTEP_ALLOC_TESTS})
   target_compile_definitions(${name} PRIVATE SIDESTEP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endforeach()
+
+# Browser tests of the report (tests/viewer/): `sidestep run` writes the seed scenarios'
+# reports, which Debian's headless chromium opens through playwright-core (from the viewer's
+# package-lock.json). Serial: it times how fast a report opens. Screenshots: build/viewer-tests/.
+if(SIDESTEP_BUILD_APPS AND TARGET sidestep_viewer)
+  add_test(NAME Viewer.ReportsOpenInChromium
+    COMMAND ${SIDESTEP_NODE} --test ${CMAKE_CURRENT_SOURCE_DIR}/viewer/report.test.mjs)
+  set_tests_properties(Viewer.ReportsOpenInChromium PROPERTIES
+    ENVIRONMENT "SIDESTEP_BINARY=$<TARGET_FILE:sidestep_cli>;SIDESTEP_NODE_MODULES=${SIDESTEP_VIEWER_NODE_MODULES};SIDESTEP_ARTIFACT_DIR=${PROJECT_BINARY_DIR}/viewer-tests"
+    TIMEOUT 300 RUN_SERIAL TRUE)
+endif()

@@ -1,5 +1,6 @@
 #include "sidestep/io/run_writer.hpp"
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <fstream>
@@ -57,7 +58,9 @@ std::string trajectory_csv(const Scenario& s, const RunLog& log) {
   // Beyond SPEC 5's columns: the filter's consistency figures (empty without a filter; nis
   // empty in steps without a fix) and whether the fix was used.
   out += ",nees,nis,gnss_accepted,gnss_reset,wind_x,wind_y,wind_z,known_obstacles,"
-         "uncertainty_margin\n";
+         "uncertainty_margin";
+  // The GNSS innovation z - p_predicted of that step's fix (empty without a fix or filter).
+  out += ",innov_x,innov_y,innov_z\n";
   out.reserve(out.size() + log.steps.size() * (260 + 60 * static_cast<std::size_t>(n_obstacles)));
 
   for (std::size_t k = 0; k < log.steps.size(); ++k) {
@@ -105,6 +108,11 @@ std::string trajectory_csv(const Scenario& s, const RunLog& log) {
     out += std::to_string(row.known_obstacles);
     out.push_back(',');
     append_number(out, row.uncertainty_margin);
+    if (row.has_estimate && row.has_gnss) {
+      append_numbers(out, row.gnss_innovation);
+    } else {
+      append_empty(out, 3);
+    }
     out.push_back('\n');
   }
   return out;
@@ -143,8 +151,115 @@ std::string summary_json(const RunSummary& summary) {
   return j.dump(2) + "\n";
 }
 
+std::string horizon_csv(const RunLog& log) {
+  const std::size_t stages = static_cast<std::size_t>(std::max(log.prediction_length, 0));
+  std::string out = "t";
+  for (std::size_t i = 0; i < stages; ++i) {
+    const std::string prefix = ",p" + std::to_string(i) + "_";
+    out += prefix + "x" + prefix + "y" + prefix + "z";
+  }
+  out.push_back('\n');
+  out.reserve(out.size() + log.steps.size() * (8 + stages * 24));
+  for (std::size_t k = 0; k < log.steps.size(); ++k) {
+    append_number(out, log.steps[k].t);
+    for (std::size_t i = 0; i < stages && (k * stages + i) < log.predictions.size(); ++i) {
+      const Eigen::Vector3d& p = log.predictions[k * stages + i];
+      // 0.1 mm: round(x 1e4) / 1e4 is the double nearest that decimal, printed as it.
+      for (int axis = 0; axis < 3; ++axis) {
+        out.push_back(',');
+        append_number(out, std::round(p(axis) * 1e4) / 1e4);
+      }
+    }
+    out.push_back('\n');
+  }
+  return out;
+}
+
+std::string scenario_json(const Scenario& s) {
+  const auto vec = [](const auto& v) {
+    nlohmann::json a = nlohmann::json::array();
+    for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(v(i));
+    return a;
+  };
+  nlohmann::ordered_json j;
+  j["name"] = s.name;
+  j["description"] = s.description;
+  j["model"] = s.model == ModelKind::ThrustAttitude ? "thrust_attitude" : "double_integrator";
+  j["dt"] = s.dt;
+  j["duration"] = s.duration;
+  j["steps"] = s.steps();
+  j["start"] = {{"position", vec(s.start_position)},
+                {"velocity", vec(s.start_velocity)},
+                {"attitude", vec(s.start_attitude)}};
+  j["target"] = {{"position", vec(s.target_position)}, {"tolerance", s.target_tolerance}};
+  nlohmann::json obstacles = nlohmann::json::array();
+  for (const Sphere& sphere : s.obstacles) {
+    obstacles.push_back({{"center", vec(sphere.center)},
+                         {"radius", sphere.radius},
+                         {"velocity", vec(sphere.velocity)}});
+  }
+  j["obstacles"] = obstacles;
+  j["safety_margin"] = s.safety_margin;
+  const ControllerConfig& c = s.controller;
+  j["controller"] = {
+      {"type", c.type == ControllerKind::Nmpc ? "nmpc" : "linear_mpc"},
+      {"horizon", c.horizon},
+      {"integrator", std::string(to_string(c.integrator))},
+      {"weights",
+       {{"position", c.weights.position},
+        {"velocity", c.weights.velocity},
+        {"input", c.weights.input},
+        {"terminal_position", c.weights.terminal_position},
+        {"terminal_velocity", c.weights.terminal_velocity}}},
+      {"input_bounds", {{"min", vec(c.input_min)}, {"max", vec(c.input_max)}}},
+      {"solver",
+       {{"tolerance", c.solver.tolerance},
+        {"max_iterations", c.solver.max_iterations},
+        {"time_limit", c.solver.time_limit}}}};
+  if (s.estimator.type == EstimatorKind::Ekf) {
+    const EstimatorConfig& e = s.estimator;
+    nlohmann::json outages = nlohmann::json::array();
+    for (const auto& [start, end] : e.gnss.outages) outages.push_back({start, end});
+    nlohmann::json glitches = nlohmann::json::array();
+    for (const GnssGlitch& g : e.gnss.glitches) {
+      glitches.push_back({{"start", g.start}, {"end", g.end}, {"offset", vec(g.offset)}});
+    }
+    j["estimator"] = {{"type", "ekf"},
+                      {"process_noise", e.process_noise},
+                      {"initial_std",
+                       {{"position", e.initial_std_position},
+                        {"velocity", e.initial_std_velocity},
+                        {"attitude", e.initial_std_attitude}}},
+                      {"gnss",
+                       {{"rate", e.gnss.rate},
+                        {"sigma", e.gnss.sigma},
+                        {"outages", outages},
+                        {"glitches", glitches}}},
+                      {"nis_gate", kGnssNisGate}};
+  } else {
+    j["estimator"] = {{"type", "none"}};
+  }
+  j["disturbance"] = {{"process_noise", s.disturbance.process_noise},
+                      {"wind", vec(s.disturbance.wind)}};
+  if (s.sensing) {
+    j["sensing"] = {{"range", s.sensing->range}, {"sigma", s.sensing->sigma}};
+  } else {
+    j["sensing"] = nullptr;
+  }
+  j["guidance"] = {{"type", s.guidance.type == GuidanceKind::Route ? "route" : "none"},
+                   {"speed", s.guidance.speed}};
+  j["simulation"] = {{"substeps", s.simulation.substeps}, {"seed", s.simulation.seed}};
+  return j.dump(2) + "\n";
+}
+
 std::filesystem::path write_run(const Scenario& scenario, const RunResult& result,
                                 const std::filesystem::path& out_dir) {
+  return write_run(scenario, result, out_dir, {});
+}
+
+std::filesystem::path write_run(const Scenario& scenario, const RunResult& result,
+                                const std::filesystem::path& out_dir,
+                                const std::function<void(const std::filesystem::path&)>& finish) {
   namespace fs = std::filesystem;
   std::error_code ec;
   fs::create_directories(out_dir, ec);
@@ -159,6 +274,11 @@ std::filesystem::path write_run(const Scenario& scenario, const RunResult& resul
   try {
     write_file(temp_dir / "trajectory.csv", trajectory_csv(scenario, result.log));
     write_file(temp_dir / "summary.json", summary_json(result.summary));
+    write_file(temp_dir / "scenario.json", scenario_json(scenario));
+    if (result.log.prediction_length > 0) {
+      write_file(temp_dir / "horizon.csv", horizon_csv(result.log));
+    }
+    if (finish) finish(temp_dir);
     fs::remove_all(final_dir, ec);
     fs::rename(temp_dir, final_dir);
   } catch (...) {

@@ -87,7 +87,7 @@ RunResult run_closed_loop(const Scenario& s) {
     params.initial_std_attitude = s.estimator.initial_std_attitude;
     // Innovation gate: chi-square, 3 dof, 99.9 %; a filter contradicted by every fix for 5 s
     // (longer than any glitch it should ride out, shorter than PX4's 7 s) resets to GNSS.
-    params.nis_gate = 16.27;
+    params.nis_gate = kGnssNisGate;
     params.reset_after = 5.0;
     // Wind the model lacks is estimated as three extra states and fed to the controller.
     params.estimate_wind = true;
@@ -163,6 +163,7 @@ RunResult run_closed_loop(const Scenario& s) {
         row.gnss = fix->position;
         const EkfUpdateResult update = ekf->update_position(*fix);
         row.nis = update.nis;
+        row.gnss_innovation = update.innovation;
         row.gnss_accepted = update.accepted;
         row.gnss_reset = update.reset;
       }

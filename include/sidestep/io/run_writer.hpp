@@ -2,6 +2,7 @@
 // What a run writes (SPEC 5): DIR/<name>/trajectory.csv and DIR/<name>/summary.json.
 
 #include <filesystem>
+#include <functional>
 #include <string>
 
 #include "sidestep/io/scenario.hpp"
@@ -15,10 +16,26 @@ std::string trajectory_csv(const Scenario& scenario, const RunLog& log);
 /// summary.json text (pretty-printed, keys of SPEC 5 plus extras).
 std::string summary_json(const RunSummary& summary);
 
+/// horizon.csv text: one row per controller step, `t` then the plan's predicted positions
+/// p0_x,p0_y,p0_z .. pN_x,pN_y,pN_z (m, to 0.1 mm; stage 0 is where the controller started
+/// from). Only written when the controller gives a plan (RunLog::prediction_length > 0).
+std::string horizon_csv(const RunLog& log);
+
+/// scenario.json text: the scenario as flown, every default filled in (what the report and
+/// other readers of a run folder need without the YAML file: radii, bounds, limits).
+std::string scenario_json(const Scenario& scenario);
+
 /// Writes the run folder atomically: everything goes to a temporary folder beside it,
 /// which is renamed to DIR/<name> once complete (an old folder of that name is replaced).
 /// Returns the folder written. Throws std::runtime_error on I/O failure.
 std::filesystem::path write_run(const Scenario& scenario, const RunResult& result,
                                 const std::filesystem::path& out_dir);
+
+/// As above; `finish` (when set) is called with the temporary folder once trajectory.csv,
+/// summary.json, scenario.json and horizon.csv are in it, before the rename, to add files
+/// (the report) that appear atomically with the rest. An exception from it aborts the write.
+std::filesystem::path write_run(const Scenario& scenario, const RunResult& result,
+                                const std::filesystem::path& out_dir,
+                                const std::function<void(const std::filesystem::path&)>& finish);
 
 }  // namespace sidestep

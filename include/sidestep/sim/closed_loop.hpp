@@ -39,7 +39,12 @@ struct StepRecord {
   double uncertainty_margin = 0.0;
   bool has_gnss = false;
   Eigen::Vector3d gnss{Eigen::Vector3d::Zero()};  ///< the fix that arrived in this step (m)
+  /// z - p_predicted of this step's fix, before the update (m); has_estimate && has_gnss only.
+  Eigen::Vector3d gnss_innovation{Eigen::Vector3d::Zero()};
 };
+
+/// The filter's GNSS innovation gate: chi-square with 3 dof at 99.9 % (NIS above is rejected).
+inline constexpr double kGnssNisGate = 16.27;
 
 /// A whole run, in memory. Obstacle centres are kept flat: row k, obstacle j at (k, 3j..3j+2).
 struct RunLog {

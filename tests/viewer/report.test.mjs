@@ -1,0 +1,231 @@
+// The report as a person meets it, in Debian's headless Chromium driven by playwright-core:
+// each seed scenario's report.html, written by `sidestep run`, opens from the file system
+// with no console error and no network request, draws the 3D replay (pixels not blank),
+// moves the drone with the slider to the logged position, plots one point per step (and
+// one per GNSS fix), opens in under 2 s and stays under 5 MB; index.html links them all.
+// Screenshots are kept in $SIDESTEP_ARTIFACT_DIR.
+//
+// Run by ctest (tests/CMakeLists.txt) as:
+//   node --test tests/viewer/report.test.mjs
+// with SIDESTEP_BINARY, SIDESTEP_NODE_MODULES, SIDESTEP_ARTIFACT_DIR set.
+import { after, before, describe, test } from 'node:test';
+import assert from 'node:assert/strict';
+import { execFileSync } from 'node:child_process';
+import { existsSync, mkdirSync, readFileSync, rmSync, statSync } from 'node:fs';
+import { createRequire } from 'node:module';
+import path from 'node:path';
+import { pathToFileURL } from 'node:url';
+
+function required(name) {
+  const value = process.env[name];
+  if (!value) throw new Error(`${name} is not set (ctest sets it; see tests/CMakeLists.txt)`);
+  return value;
+}
+
+const binary = required('SIDESTEP_BINARY');
+const nodeModules = required('SIDESTEP_NODE_MODULES');
+const artifacts = required('SIDESTEP_ARTIFACT_DIR');
+const chromiumPath = process.env.SIDESTEP_CHROMIUM || '/usr/bin/chromium';
+const { chromium } = createRequire(path.join(nodeModules, 'noop.js'))('playwright-core');
+
+const SEEDS = ['linear-free', 'nonlinear-free', 'static-obstacle', 'dynamic-obstacle'];
+const MAX_BYTES = 5 * 1024 * 1024;
+const MAX_OPEN_MS = 2000;
+const runsDir = path.join(artifacts, 'runs');
+
+function readCsv(file) {
+  const lines = readFileSync(file, 'utf8').split('\n').filter((l) => l.length > 0);
+  const header = lines[0].split(',');
+  const rows = lines.slice(1).map((l) => l.split(','));
+  const col = (name) => {
+    const i = header.indexOf(name);
+    assert.ok(i >= 0, `${file} has no column ${name}`);
+    return rows.map((r) => r[i]);
+  };
+  return { header, rows, col };
+}
+
+let browser;
+before(() => {
+  rmSync(runsDir, { recursive: true, force: true });
+  mkdirSync(artifacts, { recursive: true });
+  // The seed scenarios, as a user's first `sidestep run` writes them.
+  execFileSync(binary, ['run', '--quiet', '--out', runsDir], { stdio: ['ignore', 'inherit', 'inherit'] });
+});
+before(async () => {
+  assert.ok(existsSync(chromiumPath), `no browser at ${chromiumPath} (scripts/bootstrap installs Debian's chromium)`);
+  browser = await chromium.launch({ executablePath: chromiumPath, headless: true });
+});
+after(async () => {
+  if (browser) await browser.close();
+});
+
+/** Opens a page and records everything that went wrong on it. */
+async function open(file) {
+  const page = await browser.newPage({ viewport: { width: 1400, height: 1000 } });
+  const problems = [];
+  page.on('console', (message) => {
+    if (message.type() === 'error') problems.push(`console error: ${message.text()}`);
+  });
+  page.on('pageerror', (error) => problems.push(`page error: ${error.message}`));
+  page.on('request', (request) => {
+    const url = request.url();
+    if (!url.startsWith('file:') && !url.startsWith('data:') && !url.startsWith('blob:')) {
+      problems.push(`network request: ${url}`);
+    }
+  });
+  await page.goto(pathToFileURL(file).href);
+  await page.waitForFunction(() => window.sidestep && window.sidestep.ready, null, { timeout: 15000 });
+  return { page, problems };
+}
+
+// The replay's canvas, read back: the share of pixels that differ from the clear colour,
+// the number of distinct colours, and a small fingerprint to compare two frames.
+async function canvasPixels(page) {
+  return page.evaluate(() => {
+    const source = document.querySelector('#view3d canvas');
+    const copy = document.createElement('canvas');
+    copy.width = source.width;
+    copy.height = source.height;
+    const g = copy.getContext('2d');
+    g.drawImage(source, 0, 0);
+    const { data } = g.getImageData(0, 0, copy.width, copy.height);
+    const clear = [0xf6, 0xf8, 0xfa];
+    let drawn = 0;
+    const colours = new Set();
+    let hash = 0;
+    for (let i = 0; i < data.length; i += 4) {
+      const differs = Math.abs(data[i] - clear[0]) + Math.abs(data[i + 1] - clear[1]) + Math.abs(data[i + 2] - clear[2]) > 24;
+      if (differs) drawn++;
+      if (i % 64 === 0) colours.add((data[i] << 16) | (data[i + 1] << 8) | data[i + 2]);
+      hash = (hash * 31 + data[i] + 7 * data[i + 1] + 13 * data[i + 2]) >>> 0;
+    }
+    return { share: drawn / (data.length / 4), colours: colours.size, hash, width: copy.width, height: copy.height };
+  });
+}
+
+describe('report.html of each seed scenario', () => {
+  for (const name of SEEDS) {
+    test(name, async () => {
+      const dir = path.join(runsDir, name);
+      const file = path.join(dir, 'report.html');
+      assert.ok(existsSync(file), `sidestep run wrote no ${file}`);
+      const summary = JSON.parse(readFileSync(path.join(dir, 'summary.json'), 'utf8'));
+      const scenario = JSON.parse(readFileSync(path.join(dir, 'scenario.json'), 'utf8'));
+      const csv = readCsv(path.join(dir, 'trajectory.csv'));
+      const K = summary.steps;
+      assert.equal(csv.rows.length, K);
+
+      const bytes = statSync(file).size;
+      assert.ok(bytes < MAX_BYTES, `${file} is ${bytes} bytes, over 5 MB`);
+
+      const { page, problems } = await open(file);
+      try {
+        // Opens quickly: from navigation start to the first complete draw.
+        const openMs = await page.evaluate(() => window.sidestep.readyAt);
+        console.log(`${name}: ${(bytes / 1e6).toFixed(2)} MB, ready ${openMs.toFixed(0)} ms after navigation start`);
+        assert.ok(openMs < MAX_OPEN_MS, `${name} took ${openMs} ms to open`);
+
+        // The outcome is called out in words a new user reads first.
+        const badges = await page.locator('header .badges').innerText();
+        assert.match(badges, summary.reached ? /Reached the target/ : /not reach|Left the target/);
+        if (scenario.obstacles.length > 0) assert.match(badges, summary.collision ? /Collision/ : /No collision/);
+
+        // The 3D replay is drawn.
+        assert.equal(await page.evaluate(() => window.sidestep.webgl), true, 'no WebGL replay');
+        const first = await canvasPixels(page);
+        assert.ok(first.width > 300 && first.height > 200, `canvas ${first.width}x${first.height}`);
+        assert.ok(first.share > 0.01, `only ${(first.share * 100).toFixed(1)} % of the canvas is drawn`);
+        assert.ok(first.colours > 30, `only ${first.colours} colours on the canvas`);
+
+        // The plots: one point per step; one per GNSS fix; one clearance line per sphere.
+        const plots = await page.evaluate(() => window.sidestep.plots());
+        const byId = Object.fromEntries(plots.map((p) => [p.id, p]));
+        for (const plot of plots) assert.equal(plot.points, K, `${plot.id} has ${plot.points} points, not ${K}`);
+        for (const id of ['position-x', 'position-y', 'position-z', 'velocity', 'input-1', 'input-2', 'input-3', 'solve-time']) {
+          assert.ok(byId[id], `no ${id} plot`);
+        }
+        assert.equal(byId['position-x'].series[0].points, K);
+        assert.equal(byId['solve-time'].series[0].points, K);
+        const fixes = csv.col('gnss_px').filter((v) => v !== '').length;
+        if (scenario.estimator.type === 'ekf') {
+          assert.ok(fixes > 0);
+          const gnssSeries = byId['position-x'].series.find((s) => s.label === 'GNSS fix');
+          assert.equal(gnssSeries.points, fixes);
+          const band = byId['position-x'].series.find((s) => s.label === '+3σ');
+          assert.equal(band.points, K, 'the 3-sigma band covers every step');
+          const nis = byId.nis.series;
+          assert.equal(nis[0].points + nis[1].points, csv.col('nis').filter((v) => v !== '').length);
+          assert.equal(byId.innovation.series[0].points, fixes);
+        } else {
+          assert.equal(byId.nis, undefined);
+          assert.equal(byId['position-x'].series.length, 1, 'truth only, without an estimator');
+        }
+        if (scenario.obstacles.length > 0) {
+          const clearance = byId.clearance.series.filter((s) => s.label.startsWith('obstacle'));
+          assert.equal(clearance.length, scenario.obstacles.length);
+          // Its minimum is summary.json's min_clearance (computed in C++ from the same log).
+          const minimum = Math.min(...clearance.map((s) => s.min));
+          assert.ok(Math.abs(minimum - summary.min_clearance) < 1e-9, `plotted ${minimum}, summary ${summary.min_clearance}`);
+        } else {
+          assert.equal(byId.clearance, undefined);
+        }
+
+        // The slider moves the drone to the logged position, and the plots' time markers.
+        const slider = page.locator('#time-slider');
+        await slider.focus();
+        await page.keyboard.press('End');
+        assert.equal(await page.evaluate(() => window.sidestep.step), K - 1);
+        const last = csv.rows[K - 1];
+        const px = csv.header.indexOf('px');
+        const drone = await page.evaluate(() => window.sidestep.drone());
+        assert.ok(Math.abs(drone.x - Number(last[px])) < 1e-6 && Math.abs(drone.y - Number(last[px + 1])) < 1e-6 &&
+          Math.abs(drone.z - Number(last[px + 2])) < 1e-6, `drone at ${JSON.stringify(drone)}, log says ${last.slice(px, px + 3)}`);
+        const end = await canvasPixels(page);
+        assert.notEqual(end.hash, first.hash, 'the picture did not change when the slider moved');
+        const markers = await page.evaluate(() => window.sidestep.plots().map((p) => p.markerX));
+        assert.ok(markers.every((x, i) => x > plots[i].markerX + 50), 'the plots\' time markers did not move right');
+        await page.keyboard.press('Home');
+        for (let i = 0; i < 10; i++) await page.keyboard.press('ArrowRight');
+        assert.equal(await page.evaluate(() => window.sidestep.step), 10);
+        const tenth = await page.evaluate(() => window.sidestep.drone());
+        const row = csv.rows[10];
+        assert.ok(Math.abs(tenth.y - Number(row[px + 1])) < 1e-6);
+
+        // Play advances the time by itself.
+        await page.locator('#play').click();
+        await page.waitForFunction(() => window.sidestep.step > 12, null, { timeout: 5000 });
+        await page.locator('#play').click();
+
+        // A picture for whoever reads the CI log, mid-flight.
+        await page.evaluate((k) => window.sidestep.setStep(k), Math.floor(K / 4));
+        await page.screenshot({ path: path.join(artifacts, `${name}.png`), fullPage: true });
+        assert.deepEqual(problems, []);
+      } finally {
+        await page.close();
+      }
+    });
+  }
+});
+
+test('index.html lists every run with a working link to its report', async () => {
+  const file = path.join(runsDir, 'index.html');
+  assert.ok(existsSync(file));
+  const { page, problems } = await open(file);
+  try {
+    const rows = page.locator('table.index-table tbody tr');
+    assert.equal(await rows.count(), SEEDS.length);
+    const links = await page.locator('table.index-table tbody a').evaluateAll((as) => as.map((a) => a.href));
+    assert.equal(links.length, SEEDS.length);
+    for (const [i, href] of links.entries()) {
+      assert.ok(existsSync(new URL(href)), `${href} does not exist`);
+      assert.ok(href.endsWith(`${SEEDS[i]}/report.html`));
+    }
+    const drawn = await page.locator('canvas.top-view').count();
+    assert.equal(drawn, SEEDS.length);
+    await page.screenshot({ path: path.join(artifacts, 'index.png'), fullPage: true });
+    assert.deepEqual(problems, []);
+  } finally {
+    await page.close();
+  }
+});
