@@ -71,10 +71,27 @@ write_basic_package_version_file(${PROJECT_BINARY_DIR}/sidestepConfigVersion.cma
 install(FILES ${PROJECT_BINARY_DIR}/sidestepConfig.cmake ${PROJECT_BINARY_DIR}/sidestepConfigVersion.cmake
   DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/sidestep)
 
+# The report viewer (viewer/CMakeLists.txt): bundled into build/viewer/, where build/sidestep
+# finds it, and installed under share/sidestep/viewer.
+option(SIDESTEP_BUILD_VIEWER "Bundle the report viewer (needs node and npm)" ON)
+if(SIDESTEP_BUILD_VIEWER)
+  add_subdirectory(viewer)
+endif()
+if(SIDESTEP_BUILD_APPS)
+  target_compile_definitions(sidestep_cli PRIVATE SIDESTEP_VIEWER_DIR="${PROJECT_BINARY_DIR}/viewer")
+  if(TARGET sidestep_viewer)
+    add_dependencies(sidestep_cli sidestep_viewer)
+  endif()
+endif()
+
 if(SIDESTEP_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()
 if(SIDESTEP_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+# The Python extension sidestep._core: `pip install .` (scikit-build-core sets SKBUILD).
+if(SKBUILD)
+  add_subdirectory(python)
 endif()

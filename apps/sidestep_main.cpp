@@ -1,23 +1,35 @@
 // sidestep: the command line (SPEC 4). Thin: parse arguments, call the library, print,
 // map errors to exit codes (0 ran, 1 --strict and a run failed, 2 bad input or usage,
-// 3 could not write the output).
+// 3 could not write the output). `run` also writes each run's report.html (and index.html for
+// several runs) when the viewer bundle is there; `report` rebuilds them from run folders.
+
+#include <unistd.h>
 
 #include <CLI/CLI.hpp>
 #include <algorithm>
+#include <cerrno>
+#include <cstring>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
+#include <functional>
 #include <iostream>
 #include <map>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
+#include "sidestep/io/report_writer.hpp"
 #include "sidestep/io/run_writer.hpp"
 #include "sidestep/io/scenario_loader.hpp"
 #include "sidestep/sim/closed_loop.hpp"
 
 #ifndef SIDESTEP_SCENARIO_DIR
 #define SIDESTEP_SCENARIO_DIR ""
+#endif
+#ifndef SIDESTEP_VIEWER_DIR
+#define SIDESTEP_VIEWER_DIR ""
 #endif
 
 namespace fs = std::filesystem;
@@ -48,6 +60,50 @@ std::optional<fs::path> seed_scenario_dir() {
     if (!dir.empty() && fs::exists(dir / (kSeedScenarios.front() + ".yaml"), ec)) return dir;
   }
   return std::nullopt;
+}
+
+// Where the report viewer's bundle (report.js, report.css) is: only SIDESTEP_VIEWER_DIR when
+// set; else beside the binary in a build tree (build/viewer), under share/ when installed,
+// and the build tree this binary was compiled for.
+std::vector<fs::path> viewer_bundle_candidates() {
+  if (const char* env = std::getenv("SIDESTEP_VIEWER_DIR")) return {fs::path(env)};
+  std::vector<fs::path> candidates;
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    candidates.push_back(exe.parent_path() / "viewer");
+    candidates.push_back(exe.parent_path().parent_path() / "share" / "sidestep" / "viewer");
+  }
+  candidates.emplace_back(SIDESTEP_VIEWER_DIR);
+  return candidates;
+}
+
+std::string describe(const std::vector<fs::path>& candidates) {
+  std::string text;
+  for (const fs::path& dir : candidates) {
+    if (dir.empty()) continue;
+    if (!text.empty()) text += ", ";
+    text += dir.string();
+  }
+  return text.empty() ? "(nowhere)" : text;
+}
+
+// The bundle, or empty after printing why (once per command).
+std::optional<sidestep::ViewerBundle> find_bundle(const char* consequence) {
+  const std::vector<fs::path> candidates = viewer_bundle_candidates();
+  const std::optional<fs::path> dir = sidestep::find_viewer_bundle(candidates);
+  if (!dir) {
+    std::cerr << "warning: no report viewer (" << sidestep::kViewerScript << ", "
+              << sidestep::kViewerStyle << ") in " << describe(candidates) << "; " << consequence
+              << ". Build it with scripts/build (needs node and npm) or set SIDESTEP_VIEWER_DIR.\n";
+    return std::nullopt;
+  }
+  try {
+    return sidestep::load_viewer_bundle(*dir);
+  } catch (const sidestep::ReportError& error) {
+    std::cerr << "warning: " << error.what() << "; " << consequence << ".\n";
+    return std::nullopt;
+  }
 }
 
 // Reads and validates every file; prints every problem. Empty optional when any is bad.
@@ -106,7 +162,7 @@ void print_row(const sidestep::RunSummary& s, int width) {
 }
 
 int command_run(std::vector<std::string> files, const std::string& out_dir,
-                std::optional<std::uint64_t> seed, bool strict, bool quiet) {
+                std::optional<std::uint64_t> seed, bool strict, bool quiet, bool no_report) {
   if (files.empty()) {
     const std::optional<fs::path> dir = seed_scenario_dir();
     if (!dir) {
@@ -123,13 +179,23 @@ int command_run(std::vector<std::string> files, const std::string& out_dir,
   for (const sidestep::Scenario& scenario : *scenarios) {
     width = std::max(width, static_cast<int>(scenario.name.size()));
   }
+  // A missing viewer costs the report only: the runs are still flown and written.
+  std::optional<sidestep::ViewerBundle> bundle;
+  if (!no_report) bundle = find_bundle("runs are written without report.html");
+  std::vector<fs::path> run_dirs;
+
   if (!quiet) print_header(width);
   bool all_good = true;
   for (sidestep::Scenario& scenario : *scenarios) {
     if (seed) scenario.simulation.seed = *seed;
     const sidestep::RunResult result = sidestep::simulate(scenario);
     try {
-      sidestep::write_run(scenario, result, out_dir);
+      std::function<void(const fs::path&)> add_report;
+      if (bundle) {
+        // Written into the run's temporary folder, so it appears with the rest or not at all.
+        add_report = [&bundle](const fs::path& dir) { sidestep::write_report(dir, *bundle); };
+      }
+      run_dirs.push_back(sidestep::write_run(scenario, result, out_dir, add_report));
     } catch (const std::exception& error) {
       std::cerr << "error: " << error.what() << '\n';
       return kExitOutputError;
@@ -137,8 +203,90 @@ int command_run(std::vector<std::string> files, const std::string& out_dir,
     if (!quiet) print_row(result.summary, width);
     all_good = all_good && result.summary.reached && !result.summary.collision;
   }
-  if (!quiet) std::printf("wrote %zu run(s) to %s/\n", scenarios->size(), out_dir.c_str());
+  if (bundle && run_dirs.size() > 1) {
+    try {
+      sidestep::write_index(fs::path(out_dir) / "index.html", run_dirs, *bundle);
+    } catch (const std::exception& error) {
+      std::cerr << "error: " << error.what() << '\n';
+      return kExitOutputError;
+    }
+  }
+  if (!quiet) {
+    std::printf("wrote %zu run(s) to %s/", scenarios->size(), out_dir.c_str());
+    if (bundle) {
+      std::printf(" with report.html in each%s", run_dirs.size() > 1 ? " and index.html" : "");
+    }
+    std::printf("\n");
+  }
   return strict && !all_good ? kExitRunFailed : kExitOk;
+}
+
+// A run folder holds summary.json; a folder without one stands for the run folders in it.
+std::vector<fs::path> expand_run_dirs(const std::vector<std::string>& args) {
+  std::vector<fs::path> dirs;
+  for (const std::string& arg : args) {
+    const fs::path dir(arg);
+    std::error_code ec;
+    if (fs::is_directory(dir, ec) && !fs::exists(dir / "summary.json", ec)) {
+      std::vector<fs::path> children;
+      for (const fs::directory_entry& entry : fs::directory_iterator(dir, ec)) {
+        const std::string name = entry.path().filename().string();
+        if (entry.is_directory() && !name.starts_with(".") &&
+            fs::exists(entry.path() / "summary.json")) {
+          children.push_back(entry.path());
+        }
+      }
+      std::sort(children.begin(), children.end());
+      if (!children.empty()) {
+        dirs.insert(dirs.end(), children.begin(), children.end());
+        continue;
+      }
+    }
+    dirs.push_back(dir);
+  }
+  return dirs;
+}
+
+int command_report(const std::vector<std::string>& args, std::string index_file, bool quiet) {
+  const std::vector<fs::path> run_dirs = expand_run_dirs(args);
+  // Check every folder before writing anything.
+  bool ok = true;
+  for (const fs::path& dir : run_dirs) {
+    try {
+      sidestep::read_run_folder(dir);
+    } catch (const sidestep::ReportError& error) {
+      std::cerr << "error: " << error.what() << '\n';
+      ok = false;
+    }
+  }
+  if (!ok) return kExitBadInput;
+  if (index_file.empty() && run_dirs.size() > 1) {
+    const fs::path parent = fs::absolute(run_dirs.front()).lexically_normal().parent_path();
+    for (const fs::path& dir : run_dirs) {
+      if (fs::absolute(dir).lexically_normal().parent_path() != parent) {
+        std::cerr << "error: the run folders are not in one folder; say where the index goes "
+                     "with --index FILE\n";
+        return kExitBadInput;
+      }
+    }
+    index_file = (parent / "index.html").string();
+  }
+  const std::optional<sidestep::ViewerBundle> bundle = find_bundle("no report written");
+  if (!bundle) return kExitBadInput;
+  try {
+    for (const fs::path& dir : run_dirs) {
+      const fs::path file = sidestep::write_report(dir, *bundle);
+      if (!quiet) std::printf("wrote %s\n", file.c_str());
+    }
+    if (!index_file.empty()) {
+      sidestep::write_index(index_file, run_dirs, *bundle);
+      if (!quiet) std::printf("wrote %s\n", index_file.c_str());
+    }
+  } catch (const std::exception& error) {
+    std::cerr << "error: " << error.what() << '\n';
+    return kExitOutputError;
+  }
+  return kExitOk;
 }
 
 int command_validate(const std::vector<std::string>& files, bool quiet) {
@@ -152,22 +300,55 @@ int command_validate(const std::vector<std::string>& files, bool quiet) {
   return kExitOk;
 }
 
+// `sidestep mc ARGS...` is the Python front end's campaign command: it becomes
+// `python3 -m sidestep mc ARGS...` ($SIDESTEP_PYTHON picks the interpreter, e.g.
+// build/venv/bin/python). Returns only if the interpreter cannot start.
+int forward_to_python(int argc, char** argv) {
+  const char* env = std::getenv("SIDESTEP_PYTHON");
+  std::string python = (env != nullptr && *env != '\0') ? env : "python3";
+  std::vector<std::string> words = {python, "-m", "sidestep"};
+  for (int i = 1; i < argc; ++i) words.emplace_back(argv[i]);  // "mc" and the rest
+  std::vector<char*> args;
+  for (std::string& word : words) args.push_back(word.data());
+  args.push_back(nullptr);
+  std::fflush(stdout);
+  ::execvp(args[0], args.data());
+  std::cerr << "error: cannot run " << python << ": " << std::strerror(errno)
+            << "; `sidestep mc` needs a Python with the sidestep package (pip install .), "
+               "or SIDESTEP_PYTHON set to one\n";
+  return kExitBadInput;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (argc >= 2 && std::string_view(argv[1]) == "mc") return forward_to_python(argc, argv);
   CLI::App app{"sidestep: fly a UAV to its target around moving spheres (NMPC + EKF)"};
   app.require_subcommand(1);
 
   std::vector<std::string> run_files;
   std::string out_dir = "runs";
   std::optional<std::uint64_t> seed;
-  bool strict = false, quiet = false;
+  bool strict = false, quiet = false, no_report = false;
   CLI::App* run = app.add_subcommand("run", "Fly scenarios (the four seed scenarios by default)");
   run->add_option("scenarios", run_files, "Scenario files (YAML)");
   run->add_option("--out", out_dir, "Output folder (default: runs)");
   run->add_option("--seed", seed, "Override every scenario's noise seed");
   run->add_flag("--strict", strict, "Exit 1 if any run collided or did not reach its target");
   run->add_flag("--quiet", quiet, "Print nothing but errors");
+  run->add_flag("--no-report", no_report, "Write no report.html (nor index.html)");
+
+  std::vector<std::string> report_dirs;
+  std::string index_file;
+  bool report_quiet = false;
+  CLI::App* report = app.add_subcommand(
+      "report", "Rebuild report.html in run folders, and index.html comparing them");
+  report->add_option("runs", report_dirs,
+                     "Run folders (a folder of run folders stands for all of them)")
+      ->required();
+  report->add_option("--index", index_file,
+                     "Where to write the index (default: beside the run folders, when more than one)");
+  report->add_flag("--quiet", report_quiet, "Print nothing but errors");
 
   std::vector<std::string> validate_files;
   bool validate_quiet = false;
@@ -187,7 +368,8 @@ int main(int argc, char** argv) {
   }
 
   try {
-    if (run->parsed()) return command_run(run_files, out_dir, seed, strict, quiet);
+    if (run->parsed()) return command_run(run_files, out_dir, seed, strict, quiet, no_report);
+    if (report->parsed()) return command_report(report_dirs, index_file, report_quiet);
     if (validate->parsed()) return command_validate(validate_files, validate_quiet);
   } catch (const std::exception& error) {
     std::cerr << "error: " << error.what() << '\n';

@@ -122,6 +122,22 @@ TEST_F(Cli, UnreadableFileAndUsageErrorsExitTwo) {
   EXPECT_EQ(run("").exit_code, 2);
 }
 
+// `sidestep mc ...` is handed to the Python front end unchanged ($SIDESTEP_PYTHON picks the
+// interpreter; /bin/echo shows the command line it would get), and a missing interpreter is
+// a clear error with exit 2.
+TEST_F(Cli, McIsForwardedToPythonAndAMissingInterpreterIsAnError) {
+  const std::string echo = "SIDESTEP_PYTHON=/bin/echo ";
+  const fs::path out = dir_ / "mc.txt";
+  int status = std::system((echo + kBinary + " mc a.yaml --runs 8 >" + out.string()).c_str());
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  EXPECT_EQ(read_text(out), "-m sidestep mc a.yaml --runs 8\n");
+  const fs::path err = dir_ / "mc-err.txt";
+  status = std::system(("SIDESTEP_PYTHON=/nonexistent/python " + kBinary + " mc x 2>" +
+                        err.string()).c_str());
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 2);
+  EXPECT_NE(read_text(err).find("SIDESTEP_PYTHON"), std::string::npos) << read_text(err);
+}
+
 TEST_F(Cli, TwoScenariosWithOneNameAreRejected) {
   const fs::path a = write("a.yaml", kLinearFreeShort);
   const fs::path b = write("b.yaml", kLinearFreeShort);
