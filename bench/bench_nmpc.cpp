@@ -106,6 +106,9 @@ NmpcParams nmpc_params(const Scenario& s) {  // as sim/controller_factory.cpp bu
   p.tolerance = s.controller.solver.tolerance;
   p.max_iterations = s.controller.solver.max_iterations;
   p.time_limit = s.controller.solver.time_limit;
+  p.method = s.controller.solver.method == sidestep::SolverMethod::Panoc
+                 ? sidestep::InnerMethod::Panoc
+                 : sidestep::InnerMethod::GaussNewton;
   return p;
 }
 

@@ -100,6 +100,7 @@ py::dict scenario_to_dict(const Scenario& s) {
   solver["tolerance"] = c.solver.tolerance;
   solver["max_iterations"] = c.solver.max_iterations;
   solver["time_limit"] = c.solver.time_limit;
+  solver["method"] = c.solver.method == sidestep::SolverMethod::Panoc ? "panoc" : "newton";
   controller["solver"] = solver;
   d["controller"] = controller;
 

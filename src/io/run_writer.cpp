@@ -215,7 +215,8 @@ std::string scenario_json(const Scenario& s) {
       {"solver",
        {{"tolerance", c.solver.tolerance},
         {"max_iterations", c.solver.max_iterations},
-        {"time_limit", c.solver.time_limit}}}};
+        {"time_limit", c.solver.time_limit},
+        {"method", c.solver.method == SolverMethod::Panoc ? "panoc" : "newton"}}}};
   if (s.estimator.type == EstimatorKind::Ekf) {
     const EstimatorConfig& e = s.estimator;
     nlohmann::json outages = nlohmann::json::array();

@@ -680,6 +680,8 @@ constexpr Choice<ControllerKind> kControllers[] = {{"nmpc", ControllerKind::Nmpc
                                                    {"linear_mpc", ControllerKind::LinearMpc}};
 constexpr Choice<EstimatorKind> kEstimators[] = {{"ekf", EstimatorKind::Ekf}, {"none", EstimatorKind::None}};
 constexpr Choice<GuidanceKind> kGuidance[] = {{"route", GuidanceKind::Route}, {"none", GuidanceKind::None}};
+constexpr Choice<SolverMethod> kSolverMethods[] = {{"newton", SolverMethod::Newton},
+                                                   {"panoc", SolverMethod::Panoc}};
 constexpr Choice<Integrator> kThrustAttitudeIntegrators[] = {{"euler", Integrator::Euler},
                                                              {"rk4", Integrator::Rk4}};
 constexpr Choice<Integrator> kDoubleIntegratorIntegrators[] = {{"euler", Integrator::Euler},
@@ -843,7 +845,9 @@ ControllerRead read_controller(const Map& top, std::optional<ModelKind> model, S
 
   read_input_bounds(*controller, model, config);
 
-  if (const auto solver = controller->map("solver", {"tolerance", "max_iterations", "time_limit"})) {
+  if (const auto solver =
+          controller->map("solver", {"tolerance", "max_iterations", "time_limit", "method"})) {
+    solver->choice("method", config.solver.method, kSolverMethods);
     solver->number("tolerance", config.solver.tolerance, kPositive);
     solver->integer("max_iterations", config.solver.max_iterations, 1, kMaxSolverIterations);
     solver->number("time_limit", config.solver.time_limit, kPositive);

@@ -56,6 +56,8 @@ NmpcParams nmpc_params(const Scenario& s) {
   p.tolerance = s.controller.solver.tolerance;
   p.max_iterations = s.controller.solver.max_iterations;
   p.time_limit = s.controller.solver.time_limit;
+  p.method = s.controller.solver.method == SolverMethod::Panoc ? InnerMethod::Panoc
+                                                                : InnerMethod::GaussNewton;
   return p;
 }
 

@@ -582,6 +582,18 @@ TEST(ScenarioLoader, InputsThatBrokeYamlCppBeforeAreSyntaxErrors) {
 // ---------------------------------------------------------------------------------------
 // Keys
 
+TEST(ScenarioLoader, SolverMethodDefaultsToNewtonAndTakesPanoc) {
+  EXPECT_EQ(parse_scenario(base_with("", "")).controller.solver.method, SolverMethod::Newton);
+  const Scenario s = parse_scenario(
+      base_with("controller", "controller:\n  type: nmpc\n  solver: {method: panoc}\n"));
+  EXPECT_EQ(s.controller.solver.method, SolverMethod::Panoc);
+  const auto bad =
+      issues_of(base_with("controller", "controller:\n  type: nmpc\n  solver: {method: ipopt}\n"));
+  ASSERT_EQ(bad.size(), 1u);
+  EXPECT_EQ(bad[0].key_path, "controller.solver.method");
+  EXPECT_TRUE(contains(bad[0].message, "newton")) << bad[0].message;
+}
+
 TEST(ScenarioLoader, UnknownKeysAreListedWithTheAllowedOnes) {
   const auto top = issues_of(base_with("", "") + "horizon: 20\n");
   EXPECT_EQ(issue_at(top, "horizon").line, 11);

@@ -16,6 +16,9 @@ namespace sidestep {
 enum class ModelKind { ThrustAttitude, DoubleIntegrator };
 enum class ControllerKind { Nmpc, LinearMpc };
 enum class EstimatorKind { None, Ekf };
+/// The NMPC's inner solver (controller.solver.method): projected Newton with a Riccati QP,
+/// or PANOC (solver/gauss_newton.hpp, solver/panoc.hpp).
+enum class SolverMethod { Newton, Panoc };
 
 struct CostWeights {
   double position = 1.0;           ///< qp, stage weight on ||p_k - p*||^2
@@ -29,6 +32,7 @@ struct SolverSettings {
   double tolerance = 1e-5;      ///< solver tolerance (fixed-point residual / constraint violation)
   int max_iterations = 500;     ///< inner iteration budget per solve
   double time_limit = 0.05;     ///< wall-clock budget per solve (s)
+  SolverMethod method = SolverMethod::Newton;  ///< NMPC inner solver (an extension of SPEC 2)
 };
 
 struct ControllerConfig {
