@@ -303,16 +303,6 @@ class BoxLqSolver {
     factor_valid_from_ = problem_.horizon;
   }
 
-  const Input& stage_input_linear(int k) const { return r_linear_[static_cast<std::size_t>(k)]; }
-
-  /// Replaces R (symmetric positive definite, not validated: an indefinite one makes the
-  /// next solve return NotFinite). Invalidates the whole cached factorisation.
-  void set_input_weight(const InputWeight& r) noexcept {
-    problem_.r = r;
-    std::fill(r_.begin(), r_.end(), r);
-    factor_valid_from_ = problem_.horizon;
-  }
-
   /// Adds the proximal term weight/2 sum_k ||u_k - center_k||^2 to the objective (weight >= 0,
   /// N centres; weight 0 removes it): a Levenberg-Marquardt damping that leaves the
   /// gradient at the centre unchanged. A new weight invalidates the cached factorisation.
@@ -339,8 +329,6 @@ class BoxLqSolver {
     return total + state_step.dot(problem_.q_terminal * state_step);
   }
 
-  /// R_k and r_k of stage k, as last set (without the proximal term).
-  const InputWeight& stage_input_weight(int k) const { return r_[static_cast<std::size_t>(k)]; }
 
   /// Changes the box without re-validating; crossed or NaN bounds make the next solve
   /// return SolverStatus::Infeasible (the constructor throws for them instead).
