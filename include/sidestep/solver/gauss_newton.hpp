@@ -125,7 +125,6 @@ class GaussNewtonSolver {
       : params_((validate(params), params)), qp_(qp_problem(horizon), qp_params(params)) {
     const int n = NU * horizon;
     gradient_.setZero(n);
-    direction_.setZero(n);
     trial_.setZero(n);
     warm_.resize(static_cast<std::size_t>(horizon));
     steps_.resize(static_cast<std::size_t>(horizon));
@@ -198,18 +197,18 @@ class GaussNewtonSolver {
       }
       // Predicted decrease of the damped model, m(u-bar) - m(u*) = -(g'd + 1/2 d'Hd), from
       // the step itself (a difference of model values would cancel near the solution).
+      double slope = 0.0;  // g'd
       for (int k = 0; k < horizon(); ++k) {
         const auto stage = static_cast<std::size_t>(k);
         steps_[stage] = qp_.inputs()[stage] - z.template segment<NU>(NU * k);
-        direction_.template segment<NU>(NU * k) = steps_[stage];
+        slope += gradient_.template segment<NU>(NU * k).dot(steps_[stage]);
+        trial_.template segment<NU>(NU * k) = qp_.inputs()[stage];  // z + d, in the box
       }
-      const double slope = gradient_.dot(direction_);
       const double predicted = -(slope + 0.5 * qp_.curvature(steps_));
       if (!(slope < 0.0) || !(predicted > 0.0)) {
         // No descent left in floating point: the residual's rounding floor.
         return finish(SolverStatus::MaxIterations);
       }
-      trial_ = (z + direction_).cwiseMax(lower).cwiseMin(upper);
       const double psi_trial = problem.augmented_cost(trial_, y, rho);
       ++stats.cost_evaluations;
       // Near the solution the predicted decrease falls below the rounding error of psi, and
@@ -298,8 +297,7 @@ class GaussNewtonSolver {
   GaussNewtonParams params_;
   Qp qp_;
   Eigen::VectorXd gradient_;   // n: grad psi at z
-  Eigen::VectorXd direction_;  // n: d = u* - z
-  Eigen::VectorXd trial_;      // n: z + d
+  Eigen::VectorXd trial_;      // n: z + d = u*
   double damping_ = 0.0;       // lm, kept between solves (reset() forgets it)
   double start_damping_ = 0.0;  // the next solve starts at lm >= this
   std::vector<Input> warm_;     // N: z as stages, the QP's warm start
