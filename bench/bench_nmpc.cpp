@@ -43,6 +43,7 @@
 #include "sidestep/io/scenario_loader.hpp"
 #include "sidestep/ocp/nmpc.hpp"
 #include "sidestep/sim/closed_loop.hpp"
+#include "sidestep/sim/controller_factory.hpp"
 
 namespace {
 
@@ -93,24 +94,6 @@ void add_spheres(Scenario& s, int num_spheres, const std::vector<Eigen::Vector3d
   }
 }
 
-NmpcParams nmpc_params(const Scenario& s) {  // as sim/controller_factory.cpp builds them
-  NmpcParams p;
-  p.horizon = s.controller.horizon;
-  p.sample_time = s.dt;
-  p.integrator = s.controller.integrator;
-  p.weights = s.controller.weights;
-  p.input_min = s.controller.input_min;
-  p.input_max = s.controller.input_max;
-  p.safety_margin = s.safety_margin;
-  p.max_obstacles = static_cast<int>(s.obstacles.size());
-  p.tolerance = s.controller.solver.tolerance;
-  p.max_iterations = s.controller.solver.max_iterations;
-  p.time_limit = s.controller.solver.time_limit;
-  p.method = s.controller.solver.method == sidestep::SolverMethod::Panoc
-                 ? sidestep::InnerMethod::Panoc
-                 : sidestep::InnerMethod::GaussNewton;
-  return p;
-}
 
 struct Recording {
   Scenario scenario;
@@ -169,7 +152,7 @@ void replay(benchmark::State& state, int horizon, int num_spheres,
             sidestep::InnerMethod method = sidestep::InnerMethod::GaussNewton) {
   const Recording& rec = recording(horizon, num_spheres);
   const Scenario& s = rec.scenario;
-  NmpcParams params = nmpc_params(s);
+  NmpcParams params = sidestep::nmpc_params(s);
   params.method = method;
   Nmpc<ThrustAttitude> controller(ThrustAttitude{}, params);
   const std::span<const Sphere> spheres(s.obstacles);

@@ -42,7 +42,8 @@ class LinearMpcController final : public Controller<DoubleIntegrator> {
   std::vector<Eigen::Vector3d> predicted_;  // (N + 1) positions (m)
 };
 
-template <class Model>
+}  // namespace
+
 NmpcParams nmpc_params(const Scenario& s) {
   NmpcParams p;
   p.horizon = s.controller.horizon;
@@ -61,8 +62,6 @@ NmpcParams nmpc_params(const Scenario& s) {
   return p;
 }
 
-}  // namespace
-
 template <>
 std::unique_ptr<Controller<DoubleIntegrator>> make_controller<DoubleIntegrator>(const Scenario& s) {
   if (s.controller.type == ControllerKind::LinearMpc) {
@@ -75,7 +74,7 @@ std::unique_ptr<Controller<DoubleIntegrator>> make_controller<DoubleIntegrator>(
     p.input_max = s.controller.input_max;
     return std::make_unique<LinearMpcController>(p);
   }
-  return std::make_unique<Nmpc<DoubleIntegrator>>(DoubleIntegrator{}, nmpc_params<DoubleIntegrator>(s));
+  return std::make_unique<Nmpc<DoubleIntegrator>>(DoubleIntegrator{}, nmpc_params(s));
 }
 
 template <>
@@ -83,7 +82,7 @@ std::unique_ptr<Controller<ThrustAttitude>> make_controller<ThrustAttitude>(cons
   if (s.controller.type == ControllerKind::LinearMpc) {
     throw std::invalid_argument("linear_mpc needs the double_integrator model");
   }
-  return std::make_unique<Nmpc<ThrustAttitude>>(ThrustAttitude{}, nmpc_params<ThrustAttitude>(s));
+  return std::make_unique<Nmpc<ThrustAttitude>>(ThrustAttitude{}, nmpc_params(s));
 }
 
 }  // namespace sidestep
