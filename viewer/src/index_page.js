@@ -2,17 +2,7 @@
 // top view (x-y) of its path among the spheres, so several runs compare at a glance.
 import { fmt } from './data.js';
 import { COLORS } from './scene.js';
-
-function el(tag, attributes = {}, ...children) {
-  const node = document.createElement(tag);
-  for (const [key, value] of Object.entries(attributes)) {
-    if (key === 'class') node.className = value;
-    else if (key === 'text') node.textContent = value;
-    else node.setAttribute(key, value);
-  }
-  for (const child of children) node.append(child);
-  return node;
-}
+import { el } from './dom.js';
 
 function topView(entry, width = 180, height = 130) {
   const canvas = el('canvas', { width: String(width * 2), height: String(height * 2), class: 'top-view' });

@@ -5,17 +5,7 @@ import { buildRun, fmt, readPageData, stepAt } from './data.js';
 import { COLORS, Replay } from './scene.js';
 import { LinkedPlots } from './plots.js';
 import { renderIndex } from './index_page.js';
-
-function el(tag, attributes = {}, ...children) {
-  const node = document.createElement(tag);
-  for (const [key, value] of Object.entries(attributes)) {
-    if (key === 'class') node.className = value;
-    else if (key === 'text') node.textContent = value;
-    else node.setAttribute(key, value);
-  }
-  for (const child of children) node.append(child);
-  return node;
-}
+import { el } from './dom.js';
 
 function badge(ok, text, title) {
   return el('span', { class: `badge ${ok ? 'good' : 'bad'}`, text, title });
