@@ -46,6 +46,16 @@
 //   iterations and across solves: in a closed loop with a steady active set a solve is
 //   products only. set_stage(k) invalidates the cache of stages 0..k.
 //
+// Structure: A_k and B_k are kept as StageMatrix (solver/stage_matrix.hpp), dense and as
+// their non-zero entries, so the Riccati products cost nnz column updates (the NMPC's 8 x 8
+// A has 16 non-zeros). The other products with an nx x nx or nx-long operand are written
+// lazyProduct(): Eigen sends products whose dimension reaches 8
+// (EIGEN_CACHEFRIENDLY_PRODUCT_THRESHOLD), e.g. an 8 x 8 cost-to-go times a state, to its
+// blocked GEMV/GEMM kernels with packing, which for such small fixed sizes cost several
+// times the unrolled product (callgrind on the NMPC replay: 45% of all instructions were in
+// those kernels). A lazy product must not alias its destination, hence the `next`
+// temporaries. Together: 1.5x fewer instructions per NMPC step.
+//
 // Setup (the constructor) validates and allocates; solve() allocates nothing, throws
 // nothing and returns a status.
 
@@ -62,6 +72,7 @@
 #include <string>
 #include <vector>
 
+#include "sidestep/solver/stage_matrix.hpp"
 #include "sidestep/solver/status.hpp"
 
 namespace sidestep {
@@ -150,8 +161,8 @@ class BoxLqSolver {
     factor_mask_.resize(n);
     cost_to_go_[n] = problem_.q_terminal;
     factor_valid_from_ = problem_.horizon;
-    a_.assign(n, problem_.a);
-    b_.assign(n, problem_.b);
+    a_.assign(n, StageMatrix<NX, NX>(problem_.a));
+    b_.assign(n, StageMatrix<NX, NU>(problem_.b));
     q_.assign(n, problem_.q);
     r_.assign(n, problem_.r);
     proximal_center_.assign(n, Input::Zero());
@@ -285,8 +296,8 @@ class BoxLqSolver {
     const auto stage = static_cast<std::size_t>(k);
     s_[stage] = s;
     r_[stage] = r;
-    a_[stage] = a;
-    b_[stage] = b;
+    a_[stage].assign(a);
+    b_[stage].assign(b);
     affine_[stage] = c;
     q_[stage] = q;
     q_linear_[stage] = q_linear;
@@ -322,11 +333,13 @@ class BoxLqSolver {
     State state_step = State::Zero();
     for (std::size_t k = 0; k < inputs_.size() && k < step.size(); ++k) {
       const Input& s = step[k];
-      total += state_step.dot(q_[k] * state_step) + s.dot(r_[k] * s + 2.0 * (s_[k] * state_step)) +
+      total += state_step.dot(q_[k].lazyProduct(state_step)) +
+               s.dot(r_[k] * s + 2.0 * s_[k].lazyProduct(state_step)) +
                proximal_weight_ * s.squaredNorm();
-      state_step = a_[k] * state_step + b_[k] * s;
+      const State next = a_[k].times(state_step) + b_[k].times(s);
+      state_step = next;
     }
-    return total + state_step.dot(problem_.q_terminal * state_step);
+    return total + state_step.dot(problem_.q_terminal.lazyProduct(state_step));
   }
 
 
@@ -427,7 +440,7 @@ class BoxLqSolver {
   void rollout(const State& x0) {
     states_[0] = x0;
     for (std::size_t k = 0; k < inputs_.size(); ++k) {
-      states_[k + 1] = a_[k] * states_[k] + b_[k] * inputs_[k] + affine_[k];
+      states_[k + 1] = a_[k].times(states_[k]) + b_[k].times(inputs_[k]) + affine_[k];
     }
   }
 
@@ -436,13 +449,14 @@ class BoxLqSolver {
   // grad_{u_k} f = R u_k + r_k + B_k' lambda_{k+1}.
   void evaluate_gradient() {
     const std::size_t n = inputs_.size();
-    State costate = problem_.q_terminal * states_[n] + q_terminal_linear_;
+    State costate = problem_.q_terminal.lazyProduct(states_[n]) + q_terminal_linear_;
     for (std::size_t k = n; k-- > 0;) {
-      gradient_[k] = r_[k] * inputs_[k] + s_[k] * states_[k] + r_linear_[k] +
-                     b_[k].transpose() * costate +
+      gradient_[k] = r_[k] * inputs_[k] + s_[k].lazyProduct(states_[k]) + r_linear_[k] +
+                     b_[k].transpose_times(costate) +
                      proximal_weight_ * (inputs_[k] - proximal_center_[k]);
-      const State previous = q_[k] * states_[k] + s_[k].transpose() * inputs_[k] + q_linear_[k] +
-                             a_[k].transpose() * costate;
+      const State previous = q_[k].lazyProduct(states_[k]) +
+                             s_[k].transpose().lazyProduct(inputs_[k]) + q_linear_[k] +
+                             a_[k].transpose_times(costate);
       costate = previous;
     }
   }
@@ -547,12 +561,13 @@ class BoxLqSolver {
       }
       const Input input_step = trial_inputs_[k] - u;
       slope += gradient_[k].dot(input_step);
-      curvature += state_step.dot(q_[k] * state_step) +
-                   input_step.dot(r_[k] * input_step + 2.0 * (s_[k] * state_step)) +
+      curvature += state_step.dot(q_[k].lazyProduct(state_step)) +
+                   input_step.dot(r_[k] * input_step + 2.0 * s_[k].lazyProduct(state_step)) +
                    proximal_weight_ * input_step.squaredNorm();
-      state_step = a_[k] * state_step + b_[k] * input_step;
+      const State next = a_[k].times(state_step) + b_[k].times(input_step);
+      state_step = next;
     }
-    curvature += state_step.dot(problem_.q_terminal * state_step);
+    curvature += state_step.dot(problem_.q_terminal.lazyProduct(state_step));
     return slope + 0.5 * curvature;
   }
 
@@ -620,18 +635,34 @@ class BoxLqSolver {
     return true;
   }
 
+  // H^{-1} = L^{-T} L^{-1} from the Cholesky factor L of H (the lower triangle of `llt`), by
+  // substitution: LLT::solve with a matrix right-hand side runs Eigen's blocked triangular
+  // kernel, which for nu x nu cost more than the rest of a stage (callgrind, NMPC replay).
+  static InputWeight inverse_from_cholesky(const InputWeight& llt) {
+    InputWeight l_inverse = InputWeight::Zero();
+    for (int j = 0; j < NU; ++j) {
+      l_inverse(j, j) = 1.0 / llt(j, j);
+      for (int i = j + 1; i < NU; ++i) {
+        double sum = 0.0;
+        for (int m = j; m < i; ++m) sum += llt(i, m) * l_inverse(m, j);
+        l_inverse(i, j) = -sum / llt(i, i);
+      }
+    }
+    return l_inverse.transpose().lazyProduct(l_inverse);
+  }
+
   // With P = P_{k+1}:  H = R + B'PB (nu x nu), G = B'PA (nu x nx). On the free set F,
   // K = -H_FF^{-1} G_F (zero rows for held components) and
   // P_k = Q + A'PA - G_F' H_FF^{-1} G_F.
   bool factorise_stage(std::size_t k) {
     const StateMatrix& p_next = cost_to_go_[k + 1];
-    const StateMatrix& a = a_[k];
-    const InputMatrix& b = b_[k];
-    const InputMatrix pb = p_next * b;
-    const StateMatrix pa = p_next * a;
-    InputWeight h = r_[k] + b.transpose() * pb;
+    const StageMatrix<NX, NX>& a = a_[k];
+    const StageMatrix<NX, NU>& b = b_[k];
+    const InputMatrix pb = b.left_multiplied(p_next);
+    const StateMatrix pa = a.left_multiplied(p_next);
+    InputWeight h = r_[k] + b.transpose_multiplied(pb);
     h.diagonal().array() += proximal_weight_;
-    const GainMatrix g = s_[k] + pb.transpose() * a;
+    const GainMatrix g = s_[k] + a.transpose_multiplied(pb).transpose();
     const Mask mask = free_mask_[k];
 
     // H with held rows/columns replaced by those of the identity: its inverse is H_FF^{-1}
@@ -647,14 +678,15 @@ class BoxLqSolver {
     }
     const Eigen::LLT<InputWeight> llt(h_free);
     if (llt.info() != Eigen::Success) return false;
-    InputWeight h_inverse = llt.solve(InputWeight::Identity());
+    InputWeight h_inverse = inverse_from_cholesky(llt.matrixLLT());
     for (int i = 0; i < NU; ++i) {
       if (is_free(mask, i)) continue;
       h_inverse.row(i).setZero();
       h_inverse.col(i).setZero();
     }
-    const GainMatrix gain = -h_inverse * g_free;
-    const StateMatrix p = q_[k] + a.transpose() * pa + g_free.transpose() * gain;
+    const GainMatrix gain = -h_inverse.lazyProduct(g_free);
+    const StateMatrix p =
+        q_[k] + a.transpose_multiplied(pa) + g_free.transpose().lazyProduct(gain);
     cost_to_go_[k] = 0.5 * (p + p.transpose());
     hessian_inverse_[k] = h_inverse;
     gain_[k] = gain;
@@ -670,23 +702,26 @@ class BoxLqSolver {
   // p_k = Q x_k + q + A'p_{k+1} + K'e. Forward: du_k = K dx_k + feedforward.
   void newton_step() {
     const std::size_t n = inputs_.size();
-    State cost_to_go_linear = problem_.q_terminal * states_[n] + q_terminal_linear_;  // p_{k+1}
+    State cost_to_go_linear = problem_.q_terminal.lazyProduct(states_[n]) + q_terminal_linear_;  // p_{k+1}
     for (std::size_t k = n; k-- > 0;) {
-      Input e = r_[k] * inputs_[k] + s_[k] * states_[k] + r_linear_[k] +
-                b_[k].transpose() * cost_to_go_linear +
+      Input e = r_[k] * inputs_[k] + s_[k].lazyProduct(states_[k]) + r_linear_[k] +
+                b_[k].transpose_times(cost_to_go_linear) +
                 proximal_weight_ * (inputs_[k] - proximal_center_[k]);
       for (int i = 0; i < NU; ++i) {
         if (!is_free(free_mask_[k], i)) e(i) = 0.0;
       }
       feedforward_[k] = -hessian_inverse_[k] * e;
-      const State previous = q_[k] * states_[k] + s_[k].transpose() * inputs_[k] + q_linear_[k] +
-                             a_[k].transpose() * cost_to_go_linear + gain_[k].transpose() * e;
+      const State previous = q_[k].lazyProduct(states_[k]) +
+                             s_[k].transpose().lazyProduct(inputs_[k]) + q_linear_[k] +
+                             a_[k].transpose_times(cost_to_go_linear) +
+                             gain_[k].transpose().lazyProduct(e);
       cost_to_go_linear = previous;
     }
     State state_step = State::Zero();
     for (std::size_t k = 0; k < n; ++k) {
-      step_[k] = gain_[k] * state_step + feedforward_[k];
-      state_step = a_[k] * state_step + b_[k] * step_[k];
+      step_[k] = gain_[k].lazyProduct(state_step) + feedforward_[k];
+      const State next = a_[k].times(state_step) + b_[k].times(step_[k]);
+      state_step = next;
     }
   }
 
@@ -696,12 +731,12 @@ class BoxLqSolver {
     for (std::size_t k = 0; k < n; ++k) {
       const State& x = states_[k];
       const Input& u = inputs_[k];
-      total += 0.5 * x.dot(q_[k] * x) + u.dot(s_[k] * x) + q_linear_[k].dot(x) +
+      total += 0.5 * x.dot(q_[k].lazyProduct(x)) + u.dot(s_[k].lazyProduct(x)) + q_linear_[k].dot(x) +
                0.5 * u.dot(r_[k] * u) + r_linear_[k].dot(u) +
                0.5 * proximal_weight_ * (u - proximal_center_[k]).squaredNorm();
     }
     const State& x_n = states_[n];
-    return total + 0.5 * x_n.dot(problem_.q_terminal * x_n) + q_terminal_linear_.dot(x_n);
+    return total + 0.5 * x_n.dot(problem_.q_terminal.lazyProduct(x_n)) + q_terminal_linear_.dot(x_n);
   }
 
   Problem problem_;
@@ -711,8 +746,8 @@ class BoxLqSolver {
 
   // Stage data (time-varying after set_stage; the constructor's problem repeated otherwise)
   // and linear terms.
-  std::vector<StateMatrix> a_;       // A_k, N
-  std::vector<InputMatrix> b_;       // B_k, N
+  std::vector<StageMatrix<NX, NX>> a_;  // A_k, N (dense, and sparse: stage_matrix.hpp)
+  std::vector<StageMatrix<NX, NU>> b_;  // B_k, N
   std::vector<State> affine_;        // c_k, N
   std::vector<StateMatrix> q_;       // Q_k, N
   std::vector<InputWeight> r_;       // R_k, N

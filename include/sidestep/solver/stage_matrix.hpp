@@ -1,0 +1,114 @@
+#pragma once
+// A small fixed-size matrix kept both dense and as a list of its non-zero entries, for the
+// stage Jacobians A_k, B_k of an optimal control problem, which are mostly zeros: the
+// thrust-attitude model's 8 x 8 A has 16 non-zeros (an identity-like diagonal, the
+// position-velocity coupling and the attitude-to-acceleration block), its 8 x 3 B five.
+// The Riccati recursion multiplies them with dense cost-to-go matrices at every stage
+// (P A, A'(P A), P B, B'(P B), (P B)'A); over the entry list these cost nnz column (or
+// row) updates instead of a dense product's Rows x Cols of them, a third to a quarter of
+// the work for these models.
+//
+// Why not Eigen::SparseMatrix: it allocates on assignment and its kernels are made for
+// large matrices; here the storage is a fixed array and a product is one short loop. A
+// matrix with more non-zeros than a third of its entries is multiplied densely (with
+// lazyProduct: see box_lq.hpp for why not operator*). Non-finite entries are kept as
+// non-zeros, so a NaN propagates exactly as in the dense product.
+//
+// Header-only; nothing allocates, nothing throws.
+
+#include <Eigen/Core>
+#include <array>
+#include <cstdint>
+
+namespace sidestep {
+
+template <int Rows, int Cols>
+class StageMatrix {
+  static_assert(Rows >= 1 && Cols >= 1 && Rows <= 127 && Cols <= 127, "sizes out of range");
+
+ public:
+  using Dense = Eigen::Matrix<double, Rows, Cols>;
+  using ColumnVector = Eigen::Matrix<double, Rows, 1>;
+  using RowVector = Eigen::Matrix<double, Cols, 1>;
+
+  StageMatrix() noexcept { assign(Dense::Zero()); }
+  explicit StageMatrix(const Dense& m) noexcept { assign(m); }
+
+  /// Stores m and its non-zero entries (column by column).
+  void assign(const Dense& m) noexcept {
+    dense_ = m;
+    count_ = 0;
+    for (int j = 0; j < Cols; ++j) {
+      for (int i = 0; i < Rows; ++i) {
+        if (m(i, j) != 0.0) {  // true for NaN: kept
+          entries_[static_cast<std::size_t>(count_++)] = {static_cast<std::int8_t>(i),
+                                                          static_cast<std::int8_t>(j), m(i, j)};
+        }
+      }
+    }
+    sparse_ = 3 * count_ <= Rows * Cols;
+  }
+
+  const Dense& dense() const noexcept { return dense_; }
+  int non_zeros() const noexcept { return count_; }
+
+  /// M x.
+  ColumnVector times(const RowVector& x) const noexcept {
+    if (!sparse_) return dense_.lazyProduct(x);
+    ColumnVector y = ColumnVector::Zero();
+    for (int e = 0; e < count_; ++e) {
+      const Entry& entry = entries_[static_cast<std::size_t>(e)];
+      y(entry.row) += entry.value * x(entry.col);
+    }
+    return y;
+  }
+
+  /// M' x.
+  RowVector transpose_times(const ColumnVector& x) const noexcept {
+    if (!sparse_) return dense_.transpose().lazyProduct(x);
+    RowVector y = RowVector::Zero();
+    for (int e = 0; e < count_; ++e) {
+      const Entry& entry = entries_[static_cast<std::size_t>(e)];
+      y(entry.col) += entry.value * x(entry.row);
+    }
+    return y;
+  }
+
+  /// P M, for P with Rows columns.
+  template <int R>
+  Eigen::Matrix<double, R, Cols> left_multiplied(const Eigen::Matrix<double, R, Rows>& p) const noexcept {
+    if (!sparse_) return p.lazyProduct(dense_);
+    Eigen::Matrix<double, R, Cols> out = Eigen::Matrix<double, R, Cols>::Zero();
+    for (int e = 0; e < count_; ++e) {
+      const Entry& entry = entries_[static_cast<std::size_t>(e)];
+      out.col(entry.col) += entry.value * p.col(entry.row);
+    }
+    return out;
+  }
+
+  /// M' N, for N with Rows rows.
+  template <int C>
+  Eigen::Matrix<double, Cols, C> transpose_multiplied(const Eigen::Matrix<double, Rows, C>& n) const noexcept {
+    if (!sparse_) return dense_.transpose().lazyProduct(n);
+    Eigen::Matrix<double, Cols, C> out = Eigen::Matrix<double, Cols, C>::Zero();
+    for (int e = 0; e < count_; ++e) {
+      const Entry& entry = entries_[static_cast<std::size_t>(e)];
+      out.row(entry.col) += entry.value * n.row(entry.row);
+    }
+    return out;
+  }
+
+ private:
+  struct Entry {
+    std::int8_t row = 0;
+    std::int8_t col = 0;
+    double value = 0.0;
+  };
+
+  Dense dense_;
+  std::array<Entry, static_cast<std::size_t>(Rows) * Cols> entries_{};
+  int count_ = 0;
+  bool sparse_ = true;
+};
+
+}  // namespace sidestep

@@ -1,0 +1,79 @@
+// StageMatrix's products against Eigen's dense ones, for sparse matrices (the entry-list
+// path) and dense ones (the lazyProduct path), and NaN propagation as in a dense product.
+
+#include "sidestep/solver/stage_matrix.hpp"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Core>
+#include <cmath>
+#include <limits>
+#include <random>
+
+namespace sidestep {
+namespace {
+
+template <int R, int C>
+Eigen::Matrix<double, R, C> random_matrix(std::mt19937& rng, double density) {
+  std::uniform_real_distribution<double> value(-2.0, 2.0), coin(0.0, 1.0);
+  Eigen::Matrix<double, R, C> m = Eigen::Matrix<double, R, C>::Zero();
+  for (int i = 0; i < R; ++i) {
+    for (int j = 0; j < C; ++j) {
+      if (coin(rng) < density) m(i, j) = value(rng);
+    }
+  }
+  return m;
+}
+
+template <int R, int C>
+void expect_products_match(const Eigen::Matrix<double, R, C>& dense, std::mt19937& rng) {
+  const StageMatrix<R, C> m(dense);
+  const auto x = random_matrix<C, 1>(rng, 1.0);
+  const auto y = random_matrix<R, 1>(rng, 1.0);
+  const auto p = random_matrix<5, R>(rng, 1.0);
+  const auto n = random_matrix<R, 4>(rng, 1.0);
+  const double tol = 1e-13;
+  EXPECT_LE((m.times(x) - dense * x).cwiseAbs().maxCoeff(), tol);
+  EXPECT_LE((m.transpose_times(y) - dense.transpose() * y).cwiseAbs().maxCoeff(), tol);
+  EXPECT_LE((m.left_multiplied(p) - p * dense).cwiseAbs().maxCoeff(), tol);
+  EXPECT_LE((m.transpose_multiplied(n) - dense.transpose() * n).cwiseAbs().maxCoeff(), tol);
+  EXPECT_EQ(m.dense(), dense);
+  EXPECT_EQ(m.non_zeros(), (dense.array() != 0.0).count());
+}
+
+TEST(StageMatrix, ProductsMatchDenseProductsForSparseAndDenseMatrices) {
+  std::mt19937 rng(5);
+  for (const double density : {0.0, 0.1, 0.25, 0.5, 1.0}) {
+    for (int trial = 0; trial < 20; ++trial) {
+      expect_products_match<8, 8>(random_matrix<8, 8>(rng, density), rng);
+      expect_products_match<8, 3>(random_matrix<8, 3>(rng, density), rng);
+      expect_products_match<6, 6>(random_matrix<6, 6>(rng, density), rng);
+    }
+  }
+}
+
+TEST(StageMatrix, ReassignReplacesTheEntries) {
+  std::mt19937 rng(6);
+  StageMatrix<8, 8> m(random_matrix<8, 8>(rng, 0.2));
+  const Eigen::Matrix<double, 8, 8> identity = Eigen::Matrix<double, 8, 8>::Identity();
+  m.assign(identity);
+  const auto x = random_matrix<8, 1>(rng, 1.0);
+  EXPECT_EQ(m.non_zeros(), 8);
+  EXPECT_EQ(m.times(x), x);
+}
+
+TEST(StageMatrix, ANanEntryPropagatesAsInADenseProduct) {
+  Eigen::Matrix<double, 8, 8> a = Eigen::Matrix<double, 8, 8>::Identity();
+  a(2, 5) = std::numeric_limits<double>::quiet_NaN();
+  const StageMatrix<8, 8> m(a);
+  const Eigen::Matrix<double, 8, 1> x = Eigen::Matrix<double, 8, 1>::Ones();
+  const Eigen::Matrix<double, 8, 1> y = m.times(x);
+  EXPECT_TRUE(std::isnan(y(2)));
+  EXPECT_EQ(y(0), 1.0);
+  EXPECT_TRUE(std::isnan(m.transpose_times(x)(5)));
+  const Eigen::Matrix<double, 8, 8> p = Eigen::Matrix<double, 8, 8>::Ones();
+  EXPECT_FALSE(m.left_multiplied(p).allFinite());
+}
+
+}  // namespace
+}  // namespace sidestep
