@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <string>
 
 #include "sidestep/io/scenario_loader.hpp"
@@ -274,7 +275,10 @@ TEST(ClosedLoop, NonlinearFreeReachesItsTargetAndStaysThere) {
 }
 
 TEST(ClosedLoop, TheSameSeedFliesTheSameNonlinearTrajectory) {
-  const Scenario s = load("dynamic-obstacle");
+  Scenario s = load("dynamic-obstacle");
+  // The same problems, solved to the same iterates: without a clock in the loop (a step
+  // cut short by the time limit on a loaded machine would end at a different iterate).
+  s.controller.solver.time_limit = std::numeric_limits<double>::infinity();
   const RunResult a = simulate(s);
   const RunResult b = simulate(s);
   ASSERT_EQ(a.log.steps.size(), b.log.steps.size());
