@@ -45,9 +45,9 @@ struct NmpcParams {
   int max_obstacles = 0;       ///< spheres a step can take (the first ones passed), >= 0
   /// PANOC fixed-point residual (the KKT stationarity residual), > 0.
   double tolerance = 1e-5;
-  /// Obstacle constraint violation accepted, in the constraint's units (m^2): 1e-3 m^2 on a
-  /// keep-out radius of 2.5 m is 0.2 mm inside the shell.
-  double constraint_tolerance = 1e-3;
+  /// Obstacle constraint violation accepted, in the constraint's units (m^2): 1e-4 m^2 on a
+  /// keep-out radius of 2.5 m is 0.02 mm inside the shell.
+  double constraint_tolerance = 1e-4;
   int max_iterations = 500;  ///< PANOC iterations per step, over all ALM rounds
   double time_limit = 0.05;  ///< wall-clock budget per step (s)
   /// The ALM's inner solver: Gauss-Newton with a Riccati QP (few iterations) or PANOC.
