@@ -95,3 +95,13 @@ endif()
 if(SKBUILD)
   add_subdirectory(python)
 endif()
+
+# The libFuzzer target on the scenario loader and validator (tests/fuzz/): clang only, built
+# and run by scripts/fuzz (which instruments the library with -fsanitize=fuzzer-no-link too).
+option(SIDESTEP_BUILD_FUZZERS "Build the libFuzzer targets (clang; see scripts/fuzz)" OFF)
+if(SIDESTEP_BUILD_FUZZERS)
+  add_executable(fuzz_scenario_loader tests/fuzz/fuzz_scenario_loader.cpp)
+  target_link_libraries(fuzz_scenario_loader PRIVATE sidestep nlohmann_json::nlohmann_json sidestep_warnings)
+  target_compile_options(fuzz_scenario_loader PRIVATE -fsanitize=fuzzer)
+  target_link_options(fuzz_scenario_loader PRIVATE -fsanitize=fuzzer)
+endif()

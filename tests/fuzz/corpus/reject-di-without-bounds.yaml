@@ -1,0 +1,9 @@
+name: fuzz-di
+model: double_integrator
+dt: 0.2
+duration: 2.0
+start: {position: [6, 3, 5]}
+target: {position: [0, 0, 0], tolerance: 0.05}
+controller:
+  type: linear_mpc
+  horizon: 8

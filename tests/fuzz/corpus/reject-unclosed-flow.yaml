@@ -1,0 +1,2 @@
+name: t
+start: {position: [0, 0, 0}
