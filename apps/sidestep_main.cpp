@@ -1,13 +1,17 @@
 // sidestep: the command line (SPEC 4). Thin: parse arguments, call the library, print,
 // map errors to exit codes (0 ran, 1 --strict and a run failed, 2 bad input or usage,
-// 3 could not write the output). `run` also writes each run's report.html (and index.html for
-// several runs) when the viewer bundle is there; `report` rebuilds them from run folders.
+// 3 could not write the output, 128 + the signal when SIGINT/SIGTERM stopped `run`: 130, 143).
+// `run` also writes each run's report.html (and index.html for several runs) when the viewer
+// bundle is there; `report` rebuilds them from run folders.
 
+#include <signal.h>
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
 #include <algorithm>
+#include <atomic>
 #include <cerrno>
+#include <csignal>
 #include <cstring>
 #include <cstdio>
 #include <cstdlib>
@@ -40,6 +44,34 @@ constexpr int kExitOk = 0;
 constexpr int kExitRunFailed = 1;
 constexpr int kExitBadInput = 2;
 constexpr int kExitOutputError = 3;
+
+// SIGINT/SIGTERM during `run`: the handler only records the signal (a lock-free atomic store
+// and a sig_atomic_t are async-signal-safe); the simulator reads the flag before each step and
+// stops, and the run's temporary folder is removed, so an interrupted run leaves nothing.
+std::atomic<bool> g_interrupted{false};
+volatile std::sig_atomic_t g_signal = 0;
+static_assert(std::atomic<bool>::is_always_lock_free);
+
+extern "C" void on_interrupt(int signal_number) {
+  g_signal = signal_number;
+  g_interrupted.store(true, std::memory_order_relaxed);
+}
+
+void install_interrupt_handlers() {
+  struct sigaction action {};
+  action.sa_handler = on_interrupt;
+  sigemptyset(&action.sa_mask);
+  action.sa_flags = SA_RESTART;  // file writes in progress go on; the flag is read between steps
+  ::sigaction(SIGINT, &action, nullptr);
+  ::sigaction(SIGTERM, &action, nullptr);
+}
+
+/// 128 + the signal, as a shell reports a process it stopped (130 SIGINT, 143 SIGTERM).
+int report_interrupt(const std::string& what) {
+  const int signal_number = g_signal != 0 ? static_cast<int>(g_signal) : SIGINT;
+  std::cerr << "interrupted (" << (signal_number == SIGTERM ? "SIGTERM" : "SIGINT") << "): " << what << '\n';
+  return 128 + signal_number;
+}
 
 const std::vector<std::string> kSeedScenarios = {"linear-free", "nonlinear-free",
                                                  "static-obstacle", "dynamic-obstacle"};
@@ -131,6 +163,12 @@ std::optional<std::vector<sidestep::Scenario>> load_all(const std::vector<std::s
     }
   }
   if (!ok) return std::nullopt;
+  // Valid but suspect (e.g. a target inside a safety shell): said here, and in summary.json.
+  for (const sidestep::Scenario& s : scenarios) {
+    for (const sidestep::ScenarioIssue& warning : sidestep::scenario_warnings(s)) {
+      std::cerr << "warning: " << warning.to_string() << '\n';
+    }
+  }
   return scenarios;
 }
 
@@ -147,6 +185,7 @@ void print_header(int width) {
               "solve med/p99", "misses", "est_rmse");
   std::printf("%-20s %-7s %9s %9s %9s %-9s %8s %8s %14s %6s %9s\n", "", "", "[s]", "[m]", "[m]",
               "", "[m]", "[m]", "[ms]", "", "[m]");
+  std::fflush(stdout);
 }
 
 void print_row(const sidestep::RunSummary& s, int width) {
@@ -172,8 +211,10 @@ int command_run(std::vector<std::string> files, const std::string& out_dir,
     }
     for (const std::string& name : kSeedScenarios) files.push_back((*dir / (name + ".yaml")).string());
   }
+  install_interrupt_handlers();
   std::optional<std::vector<sidestep::Scenario>> scenarios = load_all(files);
   if (!scenarios) return kExitBadInput;
+  if (g_interrupted.load()) return report_interrupt("nothing was run");
 
   int width = 20;  // the name column fits the longest name
   for (const sidestep::Scenario& scenario : *scenarios) {
@@ -188,20 +229,37 @@ int command_run(std::vector<std::string> files, const std::string& out_dir,
   bool all_good = true;
   for (sidestep::Scenario& scenario : *scenarios) {
     if (seed) scenario.simulation.seed = *seed;
-    const sidestep::RunResult result = sidestep::simulate(scenario);
+    const auto not_written = [&] {
+      return report_interrupt(scenario.name + " was not written (" + std::to_string(run_dirs.size()) + " of " +
+                              std::to_string(scenarios->size()) + " run(s) written)");
+    };
+    std::optional<sidestep::RunResult> flown;
     try {
-      std::function<void(const fs::path&)> add_report;
-      if (bundle) {
-        // Written into the run's temporary folder, so it appears with the rest or not at all.
-        add_report = [&bundle](const fs::path& dir) { sidestep::write_report(dir, *bundle); };
-      }
-      run_dirs.push_back(sidestep::write_run(scenario, result, out_dir, add_report));
+      flown.emplace(sidestep::simulate(scenario, &g_interrupted));
+    } catch (const sidestep::SimulationCancelled&) {
+      return not_written();
+    }
+    const sidestep::RunResult& result = *flown;
+    try {
+      // Runs in the run's temporary folder before it is renamed into place: the report appears
+      // with the rest or not at all, and a signal until then discards the run.
+      const auto finish = [&bundle](const fs::path& dir) {
+        if (bundle) sidestep::write_report(dir, *bundle);
+        if (g_interrupted.load()) throw sidestep::SimulationCancelled();
+      };
+      run_dirs.push_back(sidestep::write_run(scenario, result, out_dir, finish));
+    } catch (const sidestep::SimulationCancelled&) {
+      return not_written();
     } catch (const std::exception& error) {
       std::cerr << "error: " << error.what() << '\n';
       return kExitOutputError;
     }
     if (!quiet) print_row(result.summary, width);
     all_good = all_good && result.summary.reached && !result.summary.collision;
+  }
+  if (g_interrupted.load()) {
+    return report_interrupt(bundle && run_dirs.size() > 1 ? "every run was written, index.html was not"
+                                                          : "every run was written");
   }
   if (bundle && run_dirs.size() > 1) {
     try {

@@ -1,11 +1,17 @@
 #include "sidestep/io/run_writer.hpp"
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <atomic>
+#include <cerrno>
 #include <charconv>
 #include <cmath>
+#include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <nlohmann/json.hpp>
-#include <random>
 #include <stdexcept>
 #include <system_error>
 
@@ -35,6 +41,44 @@ void write_file(const std::filesystem::path& path, const std::string& text) {
   file.write(text.data(), static_cast<std::streamsize>(text.size()));
   file.close();
   if (!file) throw std::runtime_error("cannot write " + path.string());
+}
+
+/// ".<name>.<kind>-<pid>-<n>": hidden (`sidestep report` skips dot folders), beside the
+/// destination so that a rename moves it, unique per process and per call.
+std::string sibling_name(const std::string& name, const char* kind) {
+  static std::atomic<unsigned> counter{0};
+  return "." + name + "." + kind + "-" + std::to_string(::getpid()) + "-" + std::to_string(counter++);
+}
+
+/// Puts the complete folder `temp` at `destination`, replacing what is there. On Linux the two
+/// are swapped in one step (renameat2 RENAME_EXCHANGE), so `destination` is never missing; where
+/// the file system cannot, the old folder is renamed away, the new one in, the old one removed
+/// (and put back if the second rename fails). Throws std::runtime_error.
+void replace_directory(const std::filesystem::path& temp, const std::filesystem::path& destination) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (::rename(temp.c_str(), destination.c_str()) == 0) return;  // nothing there, or an empty folder
+  if (errno != EEXIST && errno != ENOTEMPTY && errno != ENOTDIR && errno != EISDIR) {
+    throw std::runtime_error("cannot rename " + temp.string() + " to " + destination.string() + ": " +
+                             std::strerror(errno));
+  }
+#ifdef RENAME_EXCHANGE
+  if (::renameat2(AT_FDCWD, temp.c_str(), AT_FDCWD, destination.c_str(), RENAME_EXCHANGE) == 0) {
+    fs::remove_all(temp, ec);  // now the old run
+    return;
+  }
+#endif
+  const fs::path old = destination.parent_path() / sibling_name(destination.filename().string(), "old");
+  if (::rename(destination.c_str(), old.c_str()) != 0) {
+    throw std::runtime_error("cannot move the old " + destination.string() + " away: " + std::strerror(errno));
+  }
+  if (::rename(temp.c_str(), destination.c_str()) != 0) {
+    const int error = errno;
+    ::rename(old.c_str(), destination.c_str());
+    throw std::runtime_error("cannot rename " + temp.string() + " to " + destination.string() + ": " +
+                             std::strerror(error));
+  }
+  fs::remove_all(old, ec);
 }
 
 nlohmann::json optional_number(const std::optional<double>& value) {
@@ -147,7 +191,13 @@ std::string summary_json(const RunSummary& summary) {
     j["estimation"] = nullptr;
   }
   j["steps_not_converged"] = summary.steps_not_converged;
+  // Beyond SPEC 5: what replaced failed solves (status "fallback" in trajectory.csv), and the
+  // solves the time limit stopped.
+  j["fallbacks"] = {{"shifted_plan", summary.fallback_shifted_plan},
+                    {"braking", summary.fallback_braking}};
+  j["time_limit_hits"] = summary.time_limit_hits;
   j["max_constraint_violation"] = summary.max_constraint_violation;
+  j["warnings"] = summary.warnings;
   return j.dump(2) + "\n";
 }
 
@@ -267,9 +317,8 @@ std::filesystem::path write_run(const Scenario& scenario, const RunResult& resul
   if (ec) throw std::runtime_error("cannot create " + out_dir.string() + ": " + ec.message());
 
   const fs::path final_dir = out_dir / scenario.name;
-  std::random_device entropy;
-  const fs::path temp_dir =
-      out_dir / ("." + scenario.name + ".partial-" + std::to_string(entropy()));
+  const fs::path temp_dir = out_dir / sibling_name(scenario.name, "tmp");
+  fs::remove_all(temp_dir, ec);  // left by a killed process that had this pid
   fs::create_directory(temp_dir, ec);
   if (ec) throw std::runtime_error("cannot create " + temp_dir.string() + ": " + ec.message());
   try {
@@ -280,8 +329,7 @@ std::filesystem::path write_run(const Scenario& scenario, const RunResult& resul
       write_file(temp_dir / "horizon.csv", horizon_csv(result.log));
     }
     if (finish) finish(temp_dir);
-    fs::remove_all(final_dir, ec);
-    fs::rename(temp_dir, final_dir);
+    replace_directory(temp_dir, final_dir);
   } catch (...) {
     fs::remove_all(temp_dir, ec);
     throw;

@@ -48,6 +48,30 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // ---------------------------------------------------------------------------------------
 // Issue collection
 
+std::size_t utf8_sequence_length(std::string_view text, std::size_t i);
+
+/// `text` as printable UTF-8: control bytes and bytes that are not UTF-8 become "\xNN".
+/// Messages quote the file's keys and values, which YAML escapes ("\e", "\ud800") can fill
+/// with anything; what reaches a terminal or a Python str must not be.
+std::string printable(std::string_view text) {
+  std::string out;
+  out.reserve(text.size());
+  for (std::size_t i = 0; i < text.size();) {
+    const auto c = static_cast<unsigned char>(text[i]);
+    const std::size_t length = utf8_sequence_length(text, i);
+    if (length == 0 || (c < 0x20 && c != '\t') || c == 0x7F) {
+      char hex[5];
+      std::snprintf(hex, sizeof hex, "\\x%02X", c);
+      out += hex;
+      ++i;
+      continue;
+    }
+    out.append(text.substr(i, length));
+    i += length;
+  }
+  return out;
+}
+
 class IssueLog {
  public:
   explicit IssueLog(std::string file) : file_(std::move(file)) {}
@@ -57,7 +81,7 @@ class IssueLog {
       ++dropped_;
       return;
     }
-    issues_.push_back({file_, line, std::move(key_path), std::move(message)});
+    issues_.push_back({printable(file_), line, printable(key_path), printable(message)});
   }
 
   bool empty() const { return issues_.empty(); }
@@ -82,12 +106,15 @@ class IssueLog {
 
 std::string quoted(std::string_view text) {
   constexpr std::size_t kMaxShown = 40;
+  std::size_t shown = std::min(text.size(), kMaxShown);
+  // Not in the middle of a UTF-8 character (IssueLog::add would show its bytes as \xNN).
+  while (shown < text.size() && shown > 0 && (static_cast<unsigned char>(text[shown]) & 0xC0) == 0x80) --shown;
   std::string out = "'";
-  for (std::size_t i = 0; i < text.size() && i < kMaxShown; ++i) {
+  for (std::size_t i = 0; i < shown; ++i) {
     const char c = text[i];
     out += (c == '\n' || c == '\r' || c == '\t') ? ' ' : c;
   }
-  if (text.size() > kMaxShown) out += "...";
+  if (text.size() > shown) out += "...";
   return out + "'";
 }
 
@@ -1063,6 +1090,24 @@ Scenario parse_scenario(const std::string& yaml_text, const std::string& file) {
   Scenario scenario = read_scenario(root, log);
   log.throw_if_any();
   return scenario;
+}
+
+std::vector<ScenarioIssue> scenario_warnings(const Scenario& scenario) {
+  std::vector<ScenarioIssue> warnings;
+  const std::string file = scenario.source_file.empty() ? "<string>" : scenario.source_file;
+  for (std::size_t j = 0; j < scenario.obstacles.size(); ++j) {
+    const Sphere& sphere = scenario.obstacles[j];
+    const double distance = (scenario.target_position - sphere.center).norm();
+    const double shell = sphere.radius + scenario.safety_margin;
+    if (distance >= sphere.radius && distance < shell) {
+      warnings.push_back({file, 0, "target.position",
+                          "inside the safety shell of obstacles[" + std::to_string(j) + "] at t = 0 (" +
+                              format_number(distance) + " m from its centre; radius + safety_margin = " +
+                              format_number(shell) + " m): the controller keeps out of the shell, so it may "
+                              "stop short of the target"});
+    }
+  }
+  return warnings;
 }
 
 Scenario load_scenario(const std::string& path) {

@@ -51,7 +51,7 @@ Model make_model() {
 }
 
 template <class Model>
-RunResult run_closed_loop(const Scenario& s) {
+RunResult run_closed_loop(const Scenario& s, const std::atomic<bool>* cancel) {
   using State = typename Model::State;
   const Model model = make_model<Model>();
   // The filter predicts with the controller's model equations, but integrated accurately
@@ -145,6 +145,7 @@ RunResult run_closed_loop(const Scenario& s) {
   }
 
   for (int k = 0; k < steps; ++k) {
+    if (cancel != nullptr && cancel->load(std::memory_order_relaxed)) throw SimulationCancelled();
     const double t = k * s.dt;
     StepRecord& row = log.steps[static_cast<std::size_t>(k)];
     row.t = t;
@@ -212,6 +213,7 @@ RunResult run_closed_loop(const Scenario& s) {
     row.solve_ms = std::chrono::duration<double, std::milli>(finished - started).count();
     row.u = command.u;
     row.status = command.status;
+    row.fallback = command.fallback;
     row.iterations = command.iterations;
     row.constraint_violation = command.constraint_violation;
     if (k == 0) {
@@ -244,10 +246,12 @@ RunResult run_closed_loop(const Scenario& s) {
 
 }  // namespace
 
-RunResult simulate(const Scenario& scenario) {
+RunResult simulate(const Scenario& scenario) { return simulate(scenario, nullptr); }
+
+RunResult simulate(const Scenario& scenario, const std::atomic<bool>* cancel) {
   switch (scenario.model) {
-    case ModelKind::DoubleIntegrator: return run_closed_loop<DoubleIntegrator>(scenario);
-    case ModelKind::ThrustAttitude: return run_closed_loop<ThrustAttitude>(scenario);
+    case ModelKind::DoubleIntegrator: return run_closed_loop<DoubleIntegrator>(scenario, cancel);
+    case ModelKind::ThrustAttitude: return run_closed_loop<ThrustAttitude>(scenario, cancel);
   }
   throw std::invalid_argument("unknown model");
 }

@@ -3,6 +3,7 @@
 #include <vector>
 
 #include "sidestep/guidance/route_planner.hpp"
+#include "sidestep/io/scenario_loader.hpp"
 #include "sidestep/sim/closed_loop.hpp"
 
 namespace sidestep {
@@ -35,6 +36,9 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
   out.scenario = s.name;
   out.steps = static_cast<int>(log.steps.size());
   out.straight_line_distance = (s.target_position - s.start_position).norm();
+  for (const ScenarioIssue& warning : scenario_warnings(s)) {
+    out.warnings.push_back(warning.key_path + ": " + warning.message);
+  }
   {
     RoutePlannerParams params;
     params.inflation = s.safety_margin;
@@ -86,6 +90,9 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
       ++out.input_bound_violations;
     }
     if (row.status != SolverStatus::Converged) ++out.steps_not_converged;
+    if (row.status == SolverStatus::TimeLimit) ++out.time_limit_hits;
+    if (row.fallback == FallbackKind::ShiftedPlan) ++out.fallback_shifted_plan;
+    if (row.fallback == FallbackKind::Braking) ++out.fallback_braking;
     out.max_constraint_violation = std::max(out.max_constraint_violation, row.constraint_violation);
   }
   out.solve_time_ms.median = median(solve_ms);

@@ -1,10 +1,16 @@
 // The command line as a user meets it (SPEC 4): exit codes, messages, what is written.
 
+#include <fcntl.h>
 #include <gtest/gtest.h>
+#include <signal.h>
+#include <spawn.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
+#include <chrono>
 #include <cmath>
+#include <csignal>
 #include <cstdint>
 #include <cstdlib>
 #include <filesystem>
@@ -13,6 +19,7 @@
 #include <random>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 namespace fs = std::filesystem;
@@ -348,6 +355,222 @@ controller: {type: nmpc, horizon: 1000}
 )") + spheres;
   expect_refused(write("constraints.yaml", constraints).string(),
                  "obstacles: horizon x spheres = 1000 x 1000 = 1000000 obstacle constraints per solve");
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------
+// Hard starts and atomic output (issue 9, items 3 and 6)
+
+extern char** environ;
+
+namespace {
+
+/// Long enough (200000 NMPC steps) that it is still flying when the test signals it.
+const char* kLongRun = R"(
+name: long-run
+model: thrust_attitude
+dt: 0.05
+duration: 10000
+start: {position: [0, 0, 1]}
+target: {position: [5, 0, 1]}
+controller: {type: nmpc, horizon: 10}
+)";
+
+/// Names in `dir` that start with '.' (temporary or old run folders).
+std::vector<std::string> hidden_entries(const fs::path& dir) {
+  std::vector<std::string> names;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(dir, ec)) {
+    const std::string name = entry.path().filename().string();
+    if (name.starts_with(".")) names.push_back(name);
+  }
+  return names;
+}
+
+class CliAtomic : public Cli {
+ protected:
+  /// Starts the binary with `args`, stdout and stderr into files of dir_; returns its pid.
+  pid_t spawn(const std::vector<std::string>& args) {
+    std::vector<std::string> words = {kBinary};
+    words.insert(words.end(), args.begin(), args.end());
+    std::vector<char*> argv;
+    for (std::string& word : words) argv.push_back(word.data());
+    argv.push_back(nullptr);
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_addopen(&actions, 1, (dir_ / "stdout.txt").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    posix_spawn_file_actions_addopen(&actions, 2, (dir_ / "stderr.txt").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    pid_t pid = -1;
+    const int error = posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
+    posix_spawn_file_actions_destroy(&actions);
+    EXPECT_EQ(error, 0);
+    return pid;
+  }
+
+  /// Waits until stdout holds `text` (the run has started), up to 60 s.
+  bool wait_for_output(const std::string& text) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (read_text(dir_ / "stdout.txt").find(text) != std::string::npos) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return false;
+  }
+
+  /// Exit code of `pid` (-1 if a signal killed it, -2 if it did not end within 60 s).
+  static int wait_exit(pid_t pid) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    int status = 0;
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (::waitpid(pid, &status, WNOHANG) == pid) return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    ::kill(pid, SIGKILL);
+    ::waitpid(pid, &status, 0);
+    return -2;
+  }
+
+  /// Starts `run` on the files, signals it once `seen` is on stdout and 0.3 s more have
+  /// passed (it is flying the long run by then), and returns its exit code.
+  int interrupt_run(const std::vector<std::string>& files, const fs::path& out, int signal_number,
+                    const std::string& seen) {
+    std::vector<std::string> args = {"run"};
+    args.insert(args.end(), files.begin(), files.end());
+    args.insert(args.end(), {"--out", out.string(), "--no-report"});
+    const pid_t pid = spawn(args);
+    if (pid <= 0) return -3;
+    EXPECT_TRUE(wait_for_output(seen)) << read_text(dir_ / "stderr.txt");
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    ::kill(pid, signal_number);
+    return wait_exit(pid);
+  }
+};
+
+TEST_F(CliAtomic, SigintDuringARunExits130AndLeavesNoRunFolderNorTemporary) {
+  const fs::path scenario = write("long.yaml", kLongRun);
+  const fs::path out = dir_ / "runs";
+  const auto started = std::chrono::steady_clock::now();
+  EXPECT_EQ(interrupt_run({scenario.string()}, out, SIGINT, "scenario"), 130) << read_text(dir_ / "stderr.txt");
+  EXPECT_LT(std::chrono::steady_clock::now() - started, std::chrono::seconds(30)) << "it must stop between steps";
+  EXPECT_NE(read_text(dir_ / "stderr.txt").find("interrupted (SIGINT): long-run was not written"), std::string::npos)
+      << read_text(dir_ / "stderr.txt");
+  EXPECT_FALSE(fs::exists(out / "long-run"));
+  EXPECT_TRUE(hidden_entries(out).empty()) << hidden_entries(out).front();
+}
+
+TEST_F(CliAtomic, SigtermDuringTheSecondRunExits143AndKeepsTheFirstComplete) {
+  const fs::path first = write("short.yaml", kLinearFreeShort);
+  const fs::path second = write("long.yaml", kLongRun);
+  const fs::path out = dir_ / "runs";
+  // The first run's result row is printed once its folder is in place.
+  EXPECT_EQ(interrupt_run({first.string(), second.string()}, out, SIGTERM, "linear-short"), 143)
+      << read_text(dir_ / "stderr.txt");
+  EXPECT_NE(read_text(dir_ / "stderr.txt").find("(1 of 2 run(s) written)"), std::string::npos)
+      << read_text(dir_ / "stderr.txt");
+  const nlohmann::json summary = nlohmann::json::parse(read_text(out / "linear-short" / "summary.json"));
+  EXPECT_EQ(summary["steps"].get<int>(), 10);
+  EXPECT_EQ(read_csv(out / "linear-short" / "trajectory.csv").size(), 11u);
+  EXPECT_FALSE(fs::exists(out / "long-run"));
+  EXPECT_TRUE(hidden_entries(out).empty()) << hidden_entries(out).front();
+}
+
+TEST_F(CliAtomic, ACompletedRunReplacesAnOldFolderOfItsName) {
+  const fs::path scenario = write("short.yaml", kLinearFreeShort);
+  const fs::path out = dir_ / "runs";
+  ASSERT_EQ(run("run " + scenario.string() + " --quiet --no-report --out " + out.string()).exit_code, 0);
+  std::ofstream(out / "linear-short" / "stale.txt") << "from an older run\n";
+  std::ofstream(out / "linear-short" / "summary.json") << "{}\n";
+  const Outcome again = run("run " + scenario.string() + " --quiet --no-report --out " + out.string());
+  ASSERT_EQ(again.exit_code, 0) << again.err;
+  EXPECT_FALSE(fs::exists(out / "linear-short" / "stale.txt")) << "the old folder is replaced, not merged";
+  const nlohmann::json summary = nlohmann::json::parse(read_text(out / "linear-short" / "summary.json"));
+  EXPECT_EQ(summary["steps"].get<int>(), 10);
+  EXPECT_TRUE(hidden_entries(out).empty()) << hidden_entries(out).front();
+}
+
+// The process may write at most 8 KiB per file (RLIMIT_FSIZE; SIGXFSZ ignored, so a write
+// fails with EFBIG): trajectory.csv cannot be written. Nothing new appears, the old run stays.
+TEST_F(CliAtomic, AWriteThatFailsExitsThreeLeavesNoTemporaryAndKeepsTheOldRun) {
+  std::string text = kLinearFreeShort;
+  text.replace(text.find("duration: 2.0"), 13, "duration: 60");  // 300 steps, ~90 KB of trajectory
+  const fs::path scenario = write("free.yaml", text);
+  const fs::path out = dir_ / "runs";
+  ASSERT_EQ(run("run " + scenario.string() + " --quiet --no-report --out " + out.string()).exit_code, 0);
+  const std::string old_summary = read_text(out / "linear-short" / "summary.json");
+  ASSERT_GT(fs::file_size(out / "linear-short" / "trajectory.csv"), 16384u);
+
+  const fs::path err = dir_ / "limited-err.txt";
+  const std::string command = "sh -c \"trap '' XFSZ; ulimit -f 16; exec " + kBinary + " run " + scenario.string() +
+                              " --quiet --no-report --out " + out.string() + "\" 2>" + err.string();
+  const int status = std::system(command.c_str());
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 3) << read_text(err);
+  EXPECT_NE(read_text(err).find("cannot write"), std::string::npos) << read_text(err);
+  EXPECT_EQ(read_text(out / "linear-short" / "summary.json"), old_summary);
+  EXPECT_TRUE(hidden_entries(out).empty()) << hidden_entries(out).front();
+
+  // An output folder that cannot be made (a file is in the way) is exit 3, and writes nothing.
+  std::ofstream(dir_ / "blocked") << "a file\n";
+  const Outcome blocked = run("run " + scenario.string() + " --quiet --no-report --out " + (dir_ / "blocked").string());
+  EXPECT_EQ(blocked.exit_code, 3) << blocked.err;
+  EXPECT_EQ(read_text(dir_ / "blocked"), "a file\n");
+}
+
+// A target in the shell r_j + r_s of a sphere is a warning at validation and in summary.json;
+// in the sphere (static, or moving and at t = 0) an error that writes nothing.
+TEST_F(Cli, TargetInsideASafetyShellIsAWarningAndTheRunStillFlies) {
+  // A sphere of radius 0.7 with r_s = 0.5 whose centre is 1 m from the target [0, 0, 0]:
+  // outside the sphere, inside its shell (0.7 <= 1 < 1.2).
+  const std::string yaml = std::string(kLinearFreeShort) +
+                           "obstacles:\n  - {center: [0, 1.0, 0], radius: 0.7}\nsafety_margin: 0.5\n";
+  const fs::path scenario = write("shell.yaml", yaml);
+  const Outcome validated = run("validate " + scenario.string());
+  EXPECT_EQ(validated.exit_code, 0) << validated.err;
+  const std::string expected = "warning: " + scenario.string() +
+                               ": target.position: inside the safety shell of obstacles[0] at t = 0 (1 m from its "
+                               "centre; radius + safety_margin = 1.2 m)";
+  EXPECT_NE(validated.err.find(expected), std::string::npos) << validated.err;
+
+  const fs::path out = dir_ / "runs";
+  const Outcome ran = run("run " + scenario.string() + " --quiet --no-report --out " + out.string());
+  EXPECT_EQ(ran.exit_code, 0) << ran.err;
+  EXPECT_NE(ran.err.find(expected), std::string::npos) << ran.err;
+  const nlohmann::json summary = nlohmann::json::parse(read_text(out / "linear-short" / "summary.json"));
+  ASSERT_EQ(summary["warnings"].size(), 1u) << summary.dump();
+  EXPECT_EQ(summary["warnings"][0].get<std::string>().rfind("target.position: inside the safety shell of obstacles[0]", 0),
+            0u);
+  EXPECT_EQ(summary["steps"].get<int>(), 10);
+
+  // Outside the shell (1.2 m): no warning, an empty list.
+  const fs::path clear = write("clear.yaml", std::string(kLinearFreeShort) +
+                                                 "obstacles:\n  - {center: [0, 1.2, 0], radius: 0.7}\n");
+  const Outcome clean = run("run " + clear.string() + " --quiet --no-report --out " + out.string());
+  EXPECT_EQ(clean.exit_code, 0) << clean.err;
+  EXPECT_EQ(clean.err.find("warning: " + clear.string()), std::string::npos) << clean.err;
+  const nlohmann::json clean_summary = nlohmann::json::parse(read_text(out / "linear-short" / "summary.json"));
+  EXPECT_TRUE(clean_summary["warnings"].is_array() && clean_summary["warnings"].empty()) << clean_summary.dump();
+}
+
+TEST_F(Cli, StartOrTargetInsideAStaticOrMovingSphereIsAnErrorAndWritesNothing) {
+  const fs::path out = dir_ / "runs";
+  // The target [0, 0, 0] inside a static sphere; the start [6, 3, 5] inside a moving one at t = 0.
+  const fs::path target = write("target.yaml", std::string(kLinearFreeShort) +
+                                                   "obstacles:\n  - {center: [0, 0.5, 0], radius: 1}\n");
+  const Outcome target_run = run("run " + target.string() + " --out " + out.string());
+  EXPECT_EQ(target_run.exit_code, 2);
+  EXPECT_NE(target_run.err.find("error: " + target.string() + ":7: target.position: inside obstacles[0] at t = 0"),
+            std::string::npos)
+      << target_run.err;
+  const fs::path start = write("start.yaml", std::string(kLinearFreeShort) +
+                                                 "obstacles:\n  - {center: [6, 3, 4], radius: 1.5, "
+                                                 "velocity: [0, 0, -1]}\n");
+  const Outcome start_run = run("run " + start.string() + " --out " + out.string());
+  EXPECT_EQ(start_run.exit_code, 2);
+  EXPECT_NE(start_run.err.find(":6: start.position: inside obstacles[0] at t = 0 (1 m from its centre"),
+            std::string::npos)
+      << start_run.err;
+  EXPECT_FALSE(fs::exists(out));
 }
 
 }  // namespace

@@ -1187,3 +1187,67 @@ TEST(ScenarioLoader, GuidanceDefaultsToARouteAndRejectsBadValues) {
 
 }  // namespace
 }  // namespace sidestep
+
+namespace sidestep {
+namespace {
+
+// Hard starts (issue 9, item 3): inside a sphere at t = 0, static or moving, is an error;
+// a target in the safety shell r_j + r_s around it is a warning (scenario_warnings).
+TEST(ScenarioLoader, StartOrTargetInsideAMovingSphereAtTimeZeroIsRejected) {
+  // The sphere moves away at 5 m/s, but at t = 0 it holds the start [0, 0, 1] (0.5 m from its centre).
+  const auto start = issues_of(
+      base_with("obstacles", "obstacles:\n  - {center: [0, 0.5, 1], radius: 1, velocity: [0, 5, 0]}\n"));
+  ASSERT_EQ(start.size(), 1u) << all_messages(start);
+  EXPECT_EQ(start[0].key_path, "start.position");
+  EXPECT_TRUE(contains(start[0].message, "inside obstacles[0] at t = 0 (0.5 m from its centre, radius 1 m)"))
+      << start[0].message;
+  const auto target = issues_of(
+      base_with("obstacles", "obstacles:\n  - {center: [5, 0, 1.5], radius: 1, velocity: [0, 0, 2]}\n"));
+  ASSERT_EQ(target.size(), 1u) << all_messages(target);
+  EXPECT_EQ(target[0].key_path, "target.position");
+  EXPECT_EQ(target[0].line, 8);
+}
+
+TEST(ScenarioLoader, TargetInsideASafetyShellIsAWarningNotAnError) {
+  // Target [5, 0, 1]; sphere radius 1 with r_s 0.5 (default): the shell reaches 1.5 m from the centre.
+  const Scenario in_shell = parse_scenario(
+      base_with("obstacles", "obstacles:\n  - {center: [9, 9, 9], radius: 1}\n  - {center: [5, 1.25, 1], radius: 1}\n"),
+      "shell.yaml");
+  const std::vector<ScenarioIssue> warnings = scenario_warnings(in_shell);
+  ASSERT_EQ(warnings.size(), 1u) << all_messages(warnings);
+  EXPECT_EQ(warnings[0].file, "<string>");  // parse_scenario sets no source_file
+  EXPECT_EQ(warnings[0].line, 0);
+  EXPECT_EQ(warnings[0].key_path, "target.position");
+  EXPECT_TRUE(contains(warnings[0].message, "inside the safety shell of obstacles[1] at t = 0 (1.25 m from its "
+                                            "centre; radius + safety_margin = 1.5 m)"))
+      << warnings[0].message;
+
+  // A moving sphere counts where it is at t = 0; the file is named when the scenario has one.
+  const Scenario moving = parse_scenario(
+      base_with("obstacles", "obstacles:\n  - {center: [5, 0, 2.2], radius: 1, velocity: [0, 0, 3]}\n"));
+  Scenario from_file = moving;
+  from_file.source_file = "moving.yaml";
+  ASSERT_EQ(scenario_warnings(from_file).size(), 1u);
+  EXPECT_EQ(scenario_warnings(from_file)[0].to_string().rfind("moving.yaml: target.position: inside the safety shell", 0),
+            0u);
+
+  // On the shell (1.5 m) or with r_s = 0 there is nothing to warn about; nor without spheres.
+  EXPECT_TRUE(scenario_warnings(parse_scenario(
+                  base_with("obstacles", "obstacles:\n  - {center: [5, 1.5, 1], radius: 1}\n")))
+                  .empty());
+  EXPECT_TRUE(scenario_warnings(parse_scenario(
+                  base_with("obstacles", "obstacles:\n  - {center: [5, 1.25, 1], radius: 1}\nsafety_margin: 0\n")))
+                  .empty());
+  EXPECT_TRUE(scenario_warnings(parse_scenario(base_with("", ""))).empty());
+}
+
+TEST(ScenarioLoader, NoShippedScenarioHasAWarning) {
+  for (const auto& entry : std::filesystem::directory_iterator(kSourceDir + "/scenarios")) {
+    if (entry.path().extension() != ".yaml") continue;
+    const Scenario s = load_scenario(entry.path().string());
+    EXPECT_TRUE(scenario_warnings(s).empty()) << all_messages(scenario_warnings(s));
+  }
+}
+
+}  // namespace
+}  // namespace sidestep

@@ -26,8 +26,11 @@ std::string horizon_csv(const RunLog& log);
 std::string scenario_json(const Scenario& scenario);
 
 /// Writes the run folder atomically: everything goes to a temporary folder beside it,
-/// which is renamed to DIR/<name> once complete (an old folder of that name is replaced).
-/// Returns the folder written. Throws std::runtime_error on I/O failure.
+/// DIR/.<name>.tmp-<pid>-<n>, which is renamed to DIR/<name> once complete. An old folder of
+/// that name is replaced in one step where Linux allows (the two are exchanged, then the old
+/// one is removed), else moved away, replaced and removed. Returns the folder written. Throws
+/// std::runtime_error on I/O failure, after removing the temporary folder: a failed write
+/// leaves DIR/<name> as it was.
 std::filesystem::path write_run(const Scenario& scenario, const RunResult& result,
                                 const std::filesystem::path& out_dir);
 

@@ -76,4 +76,11 @@ Scenario parse_scenario(const std::string& yaml_text, const std::string& file = 
 /// Read and parse a file. Throws ScenarioError (unreadable, not YAML, schema violations).
 Scenario load_scenario(const std::string& path);
 
+/// What is allowed in a valid scenario but will not fly as its author may expect, one issue
+/// each (file: scenario.source_file or "<string>"; line 0): a target inside the safety shell
+/// of a sphere at t = 0 (||p* - c_j0|| < r_j + r_s), which the controller keeps out of, so it
+/// may stop short of the target. (Inside the sphere itself is an error of the loader.) The CLI
+/// prints these as warnings at validation and summary.json lists them under "warnings".
+std::vector<ScenarioIssue> scenario_warnings(const Scenario& scenario);
+
 }  // namespace sidestep

@@ -3,11 +3,14 @@
 // sim/ owns time and every random number; one seed gives one trajectory.
 
 #include <Eigen/Core>
+#include <atomic>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "sidestep/io/scenario.hpp"
+#include "sidestep/ocp/controller.hpp"
 #include "sidestep/solver/status.hpp"
 
 namespace sidestep {
@@ -32,6 +35,7 @@ struct StepRecord {
   Eigen::Vector3d u{Eigen::Vector3d::Zero()};  ///< applied from t to t + dt
   double solve_ms = 0.0;                       ///< wall time of the controller call (ms)
   SolverStatus status = SolverStatus::Converged;
+  FallbackKind fallback = FallbackKind::None;  ///< what replaced a failed solve (status Fallback)
   int iterations = 0;
   double constraint_violation = 0.0;  ///< of the plan (m^2)
   int known_obstacles = 0;  ///< spheres the controller was given (tracks, with sensing)
@@ -88,7 +92,14 @@ struct RunSummary {
   int deadline_misses = 0;               ///< steps with solve_ms > dt * 1000
   std::optional<EstimationSummary> estimation;
   int steps_not_converged = 0;           ///< steps whose status was not `converged`
+  int fallback_shifted_plan = 0;         ///< steps that applied the shifted previous plan
+  int fallback_braking = 0;              ///< steps that applied a braking plan
+  /// Steps whose solve the time limit stopped (status time_limit), beside deadline_misses.
+  int time_limit_hits = 0;
   double max_constraint_violation = 0.0; ///< over all steps' plans (m^2)
+  /// The scenario's validation warnings ("key.path: message", io/scenario_loader.hpp's
+  /// scenario_warnings), e.g. a target inside a safety shell; empty for a clean scenario.
+  std::vector<std::string> warnings;
 };
 
 struct RunResult {
@@ -96,9 +107,21 @@ struct RunResult {
   RunSummary summary;
 };
 
+/// Thrown by simulate() when its `cancel` flag was set: the run stopped between two steps and
+/// nothing of it is returned (so nothing half-flown can be written).
+class SimulationCancelled : public std::runtime_error {
+ public:
+  SimulationCancelled() : std::runtime_error("simulation cancelled") {}
+};
+
 /// Fly a validated scenario. Throws std::invalid_argument only for a scenario the loader
 /// would have rejected (e.g. linear_mpc on thrust_attitude).
 RunResult simulate(const Scenario& scenario);
+
+/// As above; `cancel` (when not null) is read before every step, and once it is true the run
+/// stops with SimulationCancelled. A signal handler may set it (a lock-free atomic store is
+/// async-signal-safe), e.g. the CLI's on SIGINT/SIGTERM.
+RunResult simulate(const Scenario& scenario, const std::atomic<bool>* cancel);
 
 /// The summary figures of a log (SPEC 5); pure function of the scenario and the log.
 RunSummary summarize(const Scenario& scenario, const RunLog& log);
