@@ -288,6 +288,30 @@ TEST(ClosedLoop, TheSameSeedFliesTheSameNonlinearTrajectory) {
   }
 }
 
+// Issue 9, hard starts: a start inside a safety shell (halfway between the sphere and the
+// shell) escapes the shell and flies on to the target, without touching the sphere; no
+// failed solve is applied as it is (any such step falls back).
+TEST(ClosedLoop, AStartInsideASafetyShellEscapesItAndReachesTheTarget) {
+  Scenario s = load("static-obstacle");
+  const Sphere& sphere = s.obstacles.front();
+  const Eigen::Vector3d away = (s.start_position - sphere.center).normalized();
+  s.start_position = sphere.center + (sphere.radius + 0.5 * s.safety_margin) * away;
+  s.start_velocity.setZero();
+  const RunResult run = simulate(s);
+  EXPECT_TRUE(run.summary.reached);
+  EXPECT_FALSE(run.summary.collision);
+  const Margins m = margins(s, run.log);
+  EXPECT_GT(m.min_clearance, 0.0);
+  // Out of the shell within 2 s, and it stays out (to the estimation error) from then on.
+  double last_inside = 0.0;
+  for (const StepRecord& row : run.log.steps) {
+    if (sphere.clearance(row.position, row.t) < s.safety_margin - m.max_estimation_error) {
+      last_inside = row.t;
+    }
+  }
+  EXPECT_LT(last_inside, 2.0);
+}
+
 TEST(ClosedLoop, ADifferentSeedGivesADifferentNoisyFlight) {
   Scenario s = load("static-obstacle");
   const RunResult a = simulate(s);

@@ -10,12 +10,30 @@
 
 namespace sidestep {
 
+/// What a controller applied instead of its solver's answer.
+enum class FallbackKind {
+  None,         ///< the solver's plan
+  ShiftedPlan,  ///< the previous plan shifted by one stage (still clear of the obstacles)
+  Braking,      ///< a plan that brakes to hover where the drone is
+};
+
+inline const char* fallback_name(FallbackKind kind) {
+  switch (kind) {
+    case FallbackKind::None: return "none";
+    case FallbackKind::ShiftedPlan: return "shifted_plan";
+    case FallbackKind::Braking: return "braking";
+  }
+  return "none";
+}
+
 /// What one control step returns.
 struct ControlCommand {
   Eigen::Vector3d u{Eigen::Vector3d::Zero()};  ///< input to apply from t to t + ts
   SolverStatus status = SolverStatus::Converged;
   int iterations = 0;                 ///< solver iterations of this step (inner, summed)
   double constraint_violation = 0.0;  ///< max obstacle constraint violation of the plan (m^2)
+  /// Set (and status == Fallback) when the applied plan is not the solver's answer.
+  FallbackKind fallback = FallbackKind::None;
   /// Predicted positions p_0..p_N of the plan (m); points into the controller's own buffer,
   /// valid until its next step.
   std::span<const Eigen::Vector3d> predicted_positions{};

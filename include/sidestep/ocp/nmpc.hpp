@@ -10,16 +10,28 @@
 //      the ALM multipliers shifted the same way when the sphere set has the same size; on
 //      the first step (or after reset()) the inputs start at hover, clipped to the box;
 //   3. the ALM solves within solver.time_limit and solver.max_iterations;
-//   4. u_0 of the plan is applied. If the solve produced non-finite values (or the state
-//      or target are not finite) the controller answers Fallback with the shifted previous
-//      plan (hover on the first step) and forgets the multipliers, so that it never
-//      warm-starts from a failed iterate.
+//   4. u_0 of the plan is applied, unless the solve failed: non-finite values (or a state or
+//      target that is not finite), an infeasible problem, or a solve stopped by its budget
+//      or clock whose plan violates the obstacle constraints by more than their tolerance.
+//      Then the controller answers Fallback with, in this order,
+//      - the previous plan shifted by one stage (hover on the first step), if its rollout
+//        from the current state keeps out of every keep-out shell (to the tolerance);
+//      - else a braking plan: the obstacle-free problem of holding the current position
+//        (decelerate to hover here), solved by a second, small solver within a fifth of the
+//        time limit, and checked against the obstacles: whichever of the two plans violates
+//        the shells least is applied;
+//      ControlCommand::fallback says which. The multipliers are forgotten and the applied
+//      plan becomes the next warm start, so the controller never warm-starts from a failed
+//      iterate. A plan stopped by the budget or clock is kept (status max_iterations /
+//      time_limit, no fallback) when both replacements violate the shells more than it does:
+//      then it is the best escape there is (a sphere sweeping over the drone).
 //
 // Everything is sized in the constructor; step() allocates nothing and never throws.
 
 #include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <span>
 #include <stdexcept>
 #include <vector>
@@ -71,7 +83,9 @@ class Nmpc final : public Controller<Model> {
         problem_(DiscreteModel<Model>(model, params.integrator, params.sample_time),
                  params.horizon, params.weights, params.input_min, params.input_max,
                  params.max_obstacles),
-        solver_(problem_.num_variables(), problem_.max_constraints(), alm_params(params)) {
+        solver_(problem_.num_variables(), problem_.max_constraints(), alm_params(params)),
+        brake_solver_(problem_.num_variables(), problem_.max_constraints(),
+                      braking_params(params)) {
     if (!(params.safety_margin >= 0.0) || !std::isfinite(params.safety_margin)) {
       throw std::invalid_argument("NmpcParams.safety_margin must be finite and >= 0");
     }
@@ -79,6 +93,8 @@ class Nmpc final : public Controller<Model> {
     hover_ = model.hover_input().cwiseMax(params.input_min).cwiseMin(params.input_max);
     inputs_.resize(n);
     previous_.resize(n);
+    braking_.resize(n);
+    rejected_.resize(n);
     constraint_values_.resize(problem_.max_constraints());
     predicted_.assign(static_cast<std::size_t>(params.horizon + 1), Eigen::Vector3d::Zero());
     reset();
@@ -118,11 +134,10 @@ class Nmpc final : public Controller<Model> {
     previous_ = inputs_;  // the plan to fall back on: shifted, or hover when cold
 
     ControlCommand command;
-    if (!x.allFinite() || !references_finite || !std::isfinite(t)) {
-      return fallback(command);
-    }
+    if (!x.allFinite() || !std::isfinite(t)) return fallback(command, x, t, obstacles);
     problem_.set_initial_state(x);
     const int spheres = problem_.set_obstacles(obstacles, t, params_.safety_margin);
+    if (!references_finite) return fallback(command, x, t, obstacles);
     if (warm_ && spheres == previous_spheres && spheres > 0) {
       problem_.shift_multipliers(solver_.multipliers());
     } else if (spheres != previous_spheres) {
@@ -134,11 +149,15 @@ class Nmpc final : public Controller<Model> {
     command.iterations = last_stats_.inner_iterations;
     if (last_stats_.status == SolverStatus::NotFinite ||
         last_stats_.status == SolverStatus::Infeasible || !inputs_.allFinite()) {
-      return fallback(command);
+      return fallback(command, x, t, obstacles);
+    }
+    command.constraint_violation = record_plan();
+    if (last_stats_.status != SolverStatus::Converged &&
+        command.constraint_violation > params_.constraint_tolerance) {
+      return fallback(command, x, t, obstacles, command.constraint_violation);
     }
     warm_ = true;
     command.u = inputs_.template head<kNu>();
-    command.constraint_violation = record_plan();
     command.predicted_positions = predicted_;
     return command;
   }
@@ -198,25 +217,85 @@ class Nmpc final : public Controller<Model> {
     return m == 0 ? 0.0 : std::max(0.0, c.maxCoeff());
   }
 
-  ControlCommand& fallback(ControlCommand& command) {
-    inputs_ = previous_;
-    solver_.reset();
+  /// The braking solver's settings: no obstacles, so one inner solve; a small budget.
+  static AlmParams braking_params(const NmpcParams& p) {
+    AlmParams alm = alm_params(p);
+    alm.max_outer_iterations = 1;
+    alm.max_inner_iterations = kBrakingIterations;
+    alm.time_limit = 0.2 * p.time_limit;
+    return alm;
+  }
+
+  /// The failed solve's replacement (see the header): the shifted previous plan if it is
+  /// clear, else the better of it and a braking plan.
+  /// solver_violation: that of the solver's own (unconverged but finite) plan, which is
+  /// kept, as the least bad, when both replacements violate the shells more.
+  ControlCommand& fallback(ControlCommand& command, const State& x, double t,
+                           std::span<const Sphere> obstacles,
+                           double solver_violation = std::numeric_limits<double>::infinity()) {
+    const bool solver_plan_usable = std::isfinite(solver_violation);
+    if (solver_plan_usable) rejected_ = inputs_;
     command.status = SolverStatus::Fallback;
-    command.u = inputs_.template head<kNu>();
+    command.fallback = FallbackKind::ShiftedPlan;
+    inputs_ = previous_;
     command.constraint_violation = 0.0;
-    if (problem_.initial_state().allFinite()) {
-      command.constraint_violation = record_plan();
+    const bool state_finite = x.allFinite() && std::isfinite(t);  // then x is the problem's x0
+    if (state_finite) command.constraint_violation = record_plan();
+    if (state_finite && command.constraint_violation > params_.constraint_tolerance) {
+      // Brake: stop at the point a constant deceleration of kBrakingDeceleration reaches
+      // (the plan would otherwise overshoot a reference at the current position and fly
+      // back), from hover inputs, without the obstacles; then measure the plan against them.
+      const Eigen::Vector3d v = x.template segment<3>(3);
+      problem_.set_reference(x.template head<3>() + v * (v.norm() / (2.0 * kBrakingDeceleration)));
+      problem_.set_obstacles(std::span<const Sphere>{}, t, params_.safety_margin);
+      for (int k = 0; k < params_.horizon; ++k) braking_.template segment<kNu>(kNu * k) = hover_;
+      brake_solver_.reset();
+      const AlmStats braking = brake_solver_.solve(problem_, braking_);
+      problem_.set_obstacles(obstacles, t, params_.safety_margin);
+      if (braking.status != SolverStatus::NotFinite && braking_.allFinite()) {
+        inputs_.swap(braking_);
+        const double braking_violation = record_plan();
+        if (braking_violation <= command.constraint_violation) {
+          command.fallback = FallbackKind::Braking;
+          command.constraint_violation = braking_violation;
+        } else {
+          inputs_.swap(braking_);  // the shifted plan violates the shells less
+          record_plan();
+        }
+      }
     }
+    if (solver_plan_usable && command.constraint_violation > solver_violation) {
+      // E.g. a sphere sweeping over the drone: the solver's escape, cut short, is still the
+      // best plan; keep it and its multipliers.
+      inputs_.swap(rejected_);
+      command.status = last_stats_.status;
+      command.fallback = FallbackKind::None;
+      command.constraint_violation = record_plan();
+      warm_ = true;
+    } else {
+      solver_.reset();  // never warm-start from the failed iterate's multipliers
+    }
+    command.u = inputs_.template head<kNu>();
     command.predicted_positions = predicted_;
     return command;
   }
 
+  /// Inner iterations of the braking solve (a Newton solve of the obstacle-free problem
+  /// takes a handful).
+  static constexpr int kBrakingIterations = 30;
+  /// The braking plan's stopping point assumes this deceleration (m/s^2): about two thirds
+  /// of what the thrust-attitude model's 0.35 rad tilt bound gives (g tan 0.35 = 3.6).
+  static constexpr double kBrakingDeceleration = 2.5;
+
   NmpcParams params_;
   Problem problem_;
   AlmSolver<Problem> solver_;
+  AlmSolver<Problem> brake_solver_;    // the fallback's braking plan (no obstacles)
   Input hover_;
   Eigen::VectorXd inputs_;             // nu N: the plan (warm start of the next step)
   Eigen::VectorXd previous_;           // nu N: the shifted previous plan, for a fallback
+  Eigen::VectorXd braking_;            // nu N: the fallback's braking plan
+  Eigen::VectorXd rejected_;           // nu N: the solver's plan while a fallback is tried
   Eigen::VectorXd constraint_values_;  // N M capacity
   std::vector<Eigen::Vector3d> predicted_;  // N + 1 positions (m)
   AlmStats last_stats_{};

@@ -1,0 +1,122 @@
+// Nmpc's fallback (issue 9): a failed solve is replaced by the shifted previous plan when it
+// keeps clear of the keep-out shells, else by a braking plan checked against them, and the
+// controller warm-starts from what it applied, never from the failed iterate.
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Core>
+#include <cmath>
+#include <limits>
+#include <vector>
+
+#include "sidestep/model/thrust_attitude.hpp"
+#include "sidestep/ocp/nmpc.hpp"
+
+namespace sidestep {
+namespace {
+
+using State = ThrustAttitude::State;
+const Eigen::Vector3d kTarget(10.0, 0.0, 5.0);
+constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+
+NmpcParams params(int max_obstacles, int max_iterations = 500) {
+  NmpcParams p;
+  p.horizon = 20;
+  p.max_obstacles = max_obstacles;
+  p.max_iterations = max_iterations;
+  p.time_limit = std::numeric_limits<double>::infinity();
+  p.weights.position = 1.0;
+  return p;
+}
+
+/// At (0, 0, 5), flying at 2 m/s toward the target along x.
+State cruising() {
+  State x = State::Zero();
+  x << 0.0, 0.0, 5.0, 2.0, 0.0, 0.0, 0.0, 0.0;
+  return x;
+}
+
+/// Max over stages k >= 1 of the keep-out violation of `predicted` for a static sphere.
+double shell_violation(std::span<const Eigen::Vector3d> predicted, const Sphere& sphere,
+                       double margin) {
+  double worst = -std::numeric_limits<double>::infinity();
+  for (std::size_t k = 1; k < predicted.size(); ++k) {
+    const double keep_out = sphere.radius + margin;
+    worst = std::max(worst, keep_out * keep_out - (predicted[k] - sphere.center).squaredNorm());
+  }
+  return worst;
+}
+
+TEST(NmpcFallback, ANonFiniteTargetAppliesTheShiftedPreviousPlanWhenItIsClear) {
+  Nmpc<ThrustAttitude> nmpc(ThrustAttitude{}, params(0));
+  const ControlCommand first = nmpc.step(cruising(), 0.0, kTarget, {});
+  ASSERT_EQ(first.status, SolverStatus::Converged);
+  EXPECT_EQ(first.fallback, FallbackKind::None);
+  const Eigen::VectorXd plan = nmpc.planned_inputs();
+  const ControlCommand second =
+      nmpc.step(cruising(), 0.05, Eigen::Vector3d(kNan, 0.0, 0.0), {});
+  EXPECT_EQ(second.status, SolverStatus::Fallback);
+  EXPECT_EQ(second.fallback, FallbackKind::ShiftedPlan);
+  EXPECT_EQ(second.u, Eigen::Vector3d(plan.segment<3>(3)));  // u_1 of the previous plan
+  // The next warm start is the applied plan.
+  EXPECT_EQ(nmpc.planned_inputs().head(57), plan.tail(57));
+}
+
+TEST(NmpcFallback, AShiftedPlanThroughANewSphereIsReplacedByABrakingPlanThatViolatesLess) {
+  NmpcParams p = params(1);
+  p.safety_margin = 0.1;
+  Nmpc<ThrustAttitude> nmpc(ThrustAttitude{}, p);
+  const ControlCommand first = nmpc.step(cruising(), 0.0, kTarget, {});
+  ASSERT_EQ(first.status, SolverStatus::Converged);
+  // A sphere appears on the previous plan's path 1.6 m ahead (keep-out radius 0.3 m): the
+  // shifted plan flies through it; the solve fails (a non-finite target), so the controller
+  // must brake, which it can: from 2 m/s it stops within about 0.8 m.
+  const Sphere sphere{first.predicted_positions[16], Eigen::Vector3d::Zero(), 0.2};
+  const std::vector<Sphere> spheres{sphere};
+  const ControlCommand second =
+      nmpc.step(cruising(), 0.05, Eigen::Vector3d(kNan, 0.0, 0.0), spheres);
+  EXPECT_EQ(second.status, SolverStatus::Fallback);
+  ASSERT_EQ(second.fallback, FallbackKind::Braking) << "violation " << second.constraint_violation;
+  const std::vector<Eigen::Vector3d> braking(second.predicted_positions.begin(),
+                                             second.predicted_positions.end());
+  // It stays out of the shell (checked here by its own rollout) and decelerates: the last
+  // predicted step is much shorter than the first.
+  EXPECT_LE(shell_violation(braking, sphere, p.safety_margin), 0.0);
+  EXPECT_LT((braking[20] - braking[19]).norm(), 0.25 * (braking[1] - braking[0]).norm());
+  EXPECT_LE(second.constraint_violation, 0.0);
+  EXPECT_EQ(second.u, Eigen::Vector3d(nmpc.planned_inputs().head<3>()));
+}
+
+TEST(NmpcFallback, ASolveStoppedByItsBudgetWithTheShellViolatedFallsBack) {
+  // One inner iteration cannot bend a straight plan around a sphere that appears on it.
+  Nmpc<ThrustAttitude> nmpc(ThrustAttitude{}, params(1, 1));
+  const ControlCommand first = nmpc.step(cruising(), 0.0, kTarget, {});
+  const Sphere sphere{Eigen::Vector3d(first.predicted_positions[12].x(), 0.0, 5.0),
+                      Eigen::Vector3d::Zero(), 0.4};
+  const std::vector<Sphere> spheres{sphere};
+  const ControlCommand second = nmpc.step(cruising(), 0.05, kTarget, spheres);
+  ASSERT_EQ(second.status, SolverStatus::Fallback) << "the budget-limited solve must fail";
+  EXPECT_NE(second.fallback, FallbackKind::None);
+  // What was applied is the warm start of the next step, and it is no worse for the shells
+  // than the shifted previous plan.
+  EXPECT_EQ(second.u, Eigen::Vector3d(nmpc.planned_inputs().head<3>()));
+  const double shifted = shell_violation(first.predicted_positions, sphere, params(1).safety_margin);
+  EXPECT_LE(second.constraint_violation, shifted + 1e-12);
+}
+
+TEST(NmpcFallback, ANonFiniteStateKeepsTheShiftedPlanAndNeverPropagatesNan) {
+  Nmpc<ThrustAttitude> nmpc(ThrustAttitude{}, params(0));
+  nmpc.step(cruising(), 0.0, kTarget, {});
+  State bad = cruising();
+  bad(3) = kNan;
+  const ControlCommand command = nmpc.step(bad, 0.05, kTarget, {});
+  EXPECT_EQ(command.status, SolverStatus::Fallback);
+  EXPECT_EQ(command.fallback, FallbackKind::ShiftedPlan);
+  EXPECT_TRUE(command.u.allFinite());
+  EXPECT_TRUE(nmpc.planned_inputs().allFinite());
+  const ControlCommand next = nmpc.step(cruising(), 0.1, kTarget, {});
+  EXPECT_EQ(next.status, SolverStatus::Converged);
+}
+
+}  // namespace
+}  // namespace sidestep
