@@ -191,6 +191,19 @@ def _plain(value: Any) -> Any:
     return str(value)
 
 
+def _dict_text(source: Mapping[str, Any]) -> str:
+    """The JSON text the loader reads for a dict. A dict that JSON cannot carry is refused as
+    the loader refuses a bad file: nested past Python's recursion limit or containing itself,
+    or holding an integer of more digits than Python converts to text (4300 by default)."""
+    try:
+        return json.dumps(_plain(source), allow_nan=True, indent=1)
+    except RecursionError:
+        message = "nested too deeply, or a dict or list contains itself; a scenario needs 4 levels"
+    except ValueError as error:  # int -> str digit limit, circular reference
+        message = f"cannot be written as JSON text: {error}"
+    raise ScenarioError([ScenarioIssue(DICT_SOURCE, 0, "", message)])
+
+
 def _raise(issues: list[tuple[str, int, str, str]], keep_lines: bool = True) -> None:
     raise ScenarioError(
         [ScenarioIssue(file, line if keep_lines else 0, key_path, message) for file, line, key_path, message in issues]
@@ -218,8 +231,7 @@ def load_scenario(source: ScenarioSource) -> Scenario:
     if isinstance(source, Scenario):
         return source
     if isinstance(source, Mapping):
-        text = json.dumps(_plain(source), allow_nan=True, indent=1)
-        core, issues = _core.parse_scenario_checked(text, DICT_SOURCE)
+        core, issues = _core.parse_scenario_checked(_dict_text(source), DICT_SOURCE)
         if issues is not None:
             _raise(issues, keep_lines=False)
         return Scenario(core)
