@@ -81,8 +81,12 @@ class SphereField:
     Each centre is at a uniform fraction ``along`` of the way from start to target, moved off
     the line by a uniform distance in [0, ``offset``] (m) in a uniformly drawn direction
     perpendicular to it; the radius is uniform in ``radius`` (m); the velocity has a uniform
-    direction and a speed uniform in [0, ``speed``] (m/s). A sphere whose surface comes within
-    ``clearance`` (m) of the start or the target at t = 0 is drawn again.
+    direction and a speed uniform in [0, ``speed``] (m/s), except that a fraction
+    ``static_fraction`` of them (each with that probability) stand still. A sphere is drawn again when its
+    surface comes within ``clearance`` (m) of the start at t = 0, or of the target at any time
+    of the flight (0 to the scenario's ``duration``, the centre moving in a straight line): a
+    sphere that ends the run on the target would make the target unreachable, which says
+    nothing about the controller. Spheres still cross the path and sweep past the hover point.
     """
 
     count: tuple[int, int] = (1, 5)  #: number of spheres, min and max inclusive
@@ -91,6 +95,7 @@ class SphereField:
     offset: float = 1.5
     speed: float = 0.0
     clearance: float = 1.0
+    static_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "count", _pair(self.count, "SphereField.count", 0, integer=True))
@@ -105,6 +110,8 @@ class SphereField:
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"SphereField.{name} must be finite and >= 0")
             object.__setattr__(self, name, value)
+        if not 0.0 <= self.static_fraction <= 1.0:
+            raise ValueError("SphereField.static_fraction must lie in [0, 1]")
 
 
 @dataclass(frozen=True)
@@ -189,8 +196,15 @@ def _unit(rng: np.random.Generator, perpendicular_to: np.ndarray | None = None) 
             return v / norm
 
 
+def _closest_approach(centre: np.ndarray, velocity: np.ndarray, point: np.ndarray, duration: float) -> float:
+    """The least distance from ``point`` of a centre moving as centre + velocity t, t in [0, duration]."""
+    speed2 = float(velocity @ velocity)
+    t = 0.0 if speed2 == 0.0 else min(max(float((point - centre) @ velocity) / speed2, 0.0), duration)
+    return float(np.linalg.norm(centre + velocity * t - point))
+
+
 def _sphere_field(rng: np.random.Generator, spec: SphereField, start: np.ndarray, target: np.ndarray,
-                  attempts: int) -> list[dict[str, Any]]:
+                  duration: float, attempts: int) -> list[dict[str, Any]]:
     line = target - start
     length = float(np.linalg.norm(line))
     axis = line / length if length > 0 else np.array([1.0, 0.0, 0.0])
@@ -202,14 +216,17 @@ def _sphere_field(rng: np.random.Generator, spec: SphereField, start: np.ndarray
             centre = centre + rng.uniform(0.0, spec.offset) * _unit(rng, axis)
             radius = float(rng.uniform(*spec.radius))
             velocity = _unit(rng) * rng.uniform(0.0, spec.speed) if spec.speed > 0 else np.zeros(3)
+            if spec.static_fraction > 0 and rng.uniform() < spec.static_fraction:
+                velocity = np.zeros(3)
             gap = radius + spec.clearance
-            if np.linalg.norm(start - centre) >= gap and np.linalg.norm(target - centre) >= gap:
+            if (np.linalg.norm(start - centre) >= gap
+                    and _closest_approach(centre, velocity, target, duration) >= gap):
                 spheres.append({"center": centre.tolist(), "radius": radius, "velocity": velocity.tolist()})
                 break
         else:
             raise ValueError(
                 f"sphere {index}: no draw in {attempts} attempts keeps {spec.clearance} m clear of the start and "
-                "the target; make SphereField.radius, along or clearance smaller"
+                "the target; make SphereField.radius, along, speed or clearance smaller"
             )
     return spheres
 
@@ -238,6 +255,7 @@ def draw_scenario(base: Mapping[str, Any], seed: int, run: int, randomize: Rando
                 randomize.spheres,
                 np.asarray(s["start"]["position"]),
                 np.asarray(s["target"]["position"]),
+                float(s.get("duration", 0.0)),
                 randomize.max_attempts,
             )
         for obstacle in s.get("obstacles", []):

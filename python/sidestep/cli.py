@@ -101,6 +101,8 @@ def _add_mc_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--sphere-radius", type=_range(float), metavar="LO:HI", default=(0.5, 2.0), help="their radius (m)")
     group.add_argument("--sphere-offset", type=float, metavar="M", default=1.5, help="their largest distance from the line (m)")
     group.add_argument("--sphere-speed", type=float, metavar="V", default=0.0, help="their largest speed (m/s)")
+    group.add_argument("--static-fraction", type=float, metavar="P", default=0.0,
+                       help="the share of them that stand still (each with probability P)")
     parser.add_argument("--strict", action="store_true", help="exit 1 if any run collided or missed its target")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, print nothing but errors")
 
@@ -109,7 +111,7 @@ def _randomize(args: argparse.Namespace) -> Randomize:
     spheres = None
     if args.spheres is not None:
         spheres = SphereField(count=args.spheres, radius=args.sphere_radius, offset=args.sphere_offset,
-                              speed=args.sphere_speed)
+                              speed=args.sphere_speed, static_fraction=args.static_fraction)
     return Randomize(
         noise_seed=not args.fixed_noise,
         obstacle_position=args.obstacle_position,

@@ -88,6 +88,37 @@ def test_a_field_of_spheres_stays_around_the_path_and_clear_of_start_and_target(
     assert counts == {1, 2, 3, 4, 5}
 
 
+def test_moving_spheres_never_come_onto_the_target_during_the_flight(static_scenario):
+    # A sphere that ends the run on the target makes it unreachable whatever the controller
+    # does; the field keeps the target clear over [0, duration], sampled here every 10 ms.
+    base = static_scenario.to_dict()
+    spec = sidestep.Randomize(noise_seed=False, spheres=sidestep.SphereField(count=(3, 5), speed=1.0, clearance=1.0))
+    start, target = np.array(base["start"]["position"]), np.array(base["target"]["position"])
+    times = np.arange(0.0, base["duration"] + 1e-9, 0.01)
+    moving = 0
+    for run in range(100):
+        for sphere in draw_scenario(base, 5, run, spec)["obstacles"]:
+            c, w = np.array(sphere["center"]), np.array(sphere["velocity"])
+            moving += np.linalg.norm(w) > 0.1
+            path = c + np.outer(times, w)
+            assert np.linalg.norm(c - start) >= sphere["radius"] + 1.0
+            assert np.min(np.linalg.norm(path - target, axis=1)) >= sphere["radius"] + 1.0 - 1e-9
+    assert moving > 200  # the condition did not just drop the moving ones
+
+
+def test_a_static_fraction_of_the_field_stands_still(static_scenario):
+    base = static_scenario.to_dict()
+    spec = sidestep.Randomize(noise_seed=False,
+                              spheres=sidestep.SphereField(count=(5, 5), speed=0.5, static_fraction=0.3))
+    speeds = [np.linalg.norm(sphere["velocity"]) for run in range(200)
+              for sphere in draw_scenario(base, 2, run, spec)["obstacles"]]
+    still = sum(speed == 0.0 for speed in speeds) / len(speeds)
+    assert 0.25 < still < 0.35  # 1000 spheres: 0.3 +- 3.3 sigma
+    assert max(speeds) <= 0.5
+    with pytest.raises(ValueError, match="static_fraction"):
+        sidestep.SphereField(static_fraction=1.5)
+
+
 def test_bad_randomize_options_are_refused():
     with pytest.raises(ValueError, match="obstacle_position"):
         sidestep.Randomize(obstacle_position=-1.0)
