@@ -144,6 +144,7 @@ py::dict scenario_to_dict(const Scenario& s) {
   py::dict guidance;
   guidance["type"] = s.guidance.type == GuidanceKind::Route ? "route" : "none";
   guidance["speed"] = s.guidance.speed;
+  guidance["deceleration"] = s.guidance.deceleration;
   d["guidance"] = guidance;
   py::dict simulation;
   simulation["substeps"] = s.simulation.substeps;

@@ -485,14 +485,18 @@ Eigen::Vector3d RoutePlanner::point_at(double s) const {
 }
 
 void RoutePlanner::reference(const Eigen::Vector3d& position, double speed, double sample_time,
-                             std::span<Eigen::Vector3d> out) const {
+                             std::span<Eigen::Vector3d> out, double deceleration) const {
   if (route_.size == 0) {
     std::fill(out.begin(), out.end(), position);
     return;
   }
-  const double s0 = progress(position);
-  const double spacing = speed * sample_time;
-  for (std::size_t k = 0; k < out.size(); ++k) out[k] = point_at(s0 + static_cast<double>(k) * spacing);
+  double s = progress(position);
+  for (std::size_t k = 0; k < out.size(); ++k) {
+    out[k] = point_at(s);
+    double v = speed;
+    if (deceleration > 0.0) v = std::min(v, std::sqrt(2.0 * deceleration * std::max(route_.length - s, 0.0)));
+    s += v * sample_time;
+  }
 }
 
 }  // namespace sidestep

@@ -298,7 +298,8 @@ std::string scenario_json(const Scenario& s) {
     j["sensing"] = nullptr;
   }
   j["guidance"] = {{"type", s.guidance.type == GuidanceKind::Route ? "route" : "none"},
-                   {"speed", s.guidance.speed}};
+                   {"speed", s.guidance.speed},
+                   {"deceleration", s.guidance.deceleration}};
   j["simulation"] = {{"substeps", s.simulation.substeps}, {"seed", s.simulation.seed}};
   return j.dump(2) + "\n";
 }

@@ -965,10 +965,11 @@ void read_sensing(const Map& top, Scenario& s) {
 }
 
 void read_guidance(const Map& top, Scenario& s) {
-  const auto guidance = top.map("guidance", {"type", "speed"});
+  const auto guidance = top.map("guidance", {"type", "speed", "deceleration"});
   if (!guidance) return;
   guidance->choice("type", s.guidance.type, kGuidance);
   guidance->number("speed", s.guidance.speed, Range{0.0, kMaxGuidanceSpeed, true});
+  guidance->number("deceleration", s.guidance.deceleration, Range{0.0, kMaxGuidanceDeceleration});
 }
 
 void read_simulation(const Map& top, Scenario& s) {

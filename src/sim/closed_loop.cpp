@@ -204,7 +204,7 @@ RunResult run_closed_loop(const Scenario& s, const std::atomic<bool>* cancel) {
     if (use_guidance) {
       const Eigen::Vector3d here = x_for_controller.template head<3>();
       planner->plan(here, s.target_position, avoid, t);
-      planner->reference(here, s.guidance.speed, s.dt, references);
+      planner->reference(here, s.guidance.speed, s.dt, references, s.guidance.deceleration);
       command = controller->step(x_for_controller, t, std::span<const Eigen::Vector3d>(references), avoid);
     } else {
       command = controller->step(x_for_controller, t, s.target_position, avoid);

@@ -279,6 +279,39 @@ TEST(RoutePlanner, CarrotPointsLieOnTheRouteAtTheGivenSpacing) {
   EXPECT_NEAR(planner.point_at(route.length + 5.0).x(), g.x(), 0.0);
 }
 
+// With a deceleration the carrot moves at `speed` until the braking curve of that rate,
+// v(s) = sqrt(2 a (L - s)), falls below it, then follows the curve into the target: each step
+// is dt * min(speed, v(s_k)), so the spacing shrinks and the stage references end at the target.
+TEST(RoutePlanner, CarrotSlowsOnTheBrakingCurveOfItsDeceleration) {
+  const Vector3d s(0, 0, 0), g(0, 4, 0);  // no spheres: the straight route, length 4
+  RoutePlanner planner(RoutePlannerParams{.inflation = 0.5, .max_spheres = 2});
+  planner.plan(s, g, {}, 0.0);
+  constexpr double kSpeed = 3.0, kDt = 0.05, kDecel = 2.0;
+  std::vector<Vector3d> refs(61);
+  planner.reference(s, kSpeed, kDt, refs, kDecel);
+  double expected = 0.0;
+  bool braked = false;
+  for (std::size_t k = 0; k + 1 < refs.size(); ++k) {
+    const double remaining = 4.0 - refs[k].y();
+    EXPECT_NEAR(refs[k].y(), std::min(expected, 4.0), 1e-12) << "k " << k;
+    const double braking = std::sqrt(2.0 * kDecel * std::max(remaining, 0.0));
+    const double step = refs[k + 1].y() - refs[k].y();
+    EXPECT_LE(step, kDt * std::min(kSpeed, braking) + 1e-12) << "k " << k;
+    if (remaining > kSpeed * kSpeed / (2.0 * kDecel) + kSpeed * kDt) {
+      EXPECT_NEAR(step, kSpeed * kDt, 1e-12);
+    }
+    braked = braked || (remaining > 0.05 && step < 0.5 * kSpeed * kDt);
+    expected += kDt * std::min(kSpeed, braking);
+  }
+  EXPECT_TRUE(braked);
+  EXPECT_NEAR(refs.back().y(), 4.0, 1e-3);  // 3 s: long past the stop
+  // deceleration 0: constant spacing up to the target.
+  planner.reference(s, kSpeed, kDt, refs, 0.0);
+  EXPECT_NEAR(refs[10].y(), 1.5, 1e-12);
+  EXPECT_NEAR(refs[26].y(), 3.9, 1e-12);
+  EXPECT_EQ(refs[27], g);
+}
+
 TEST(RoutePlanner, FindsARouteWhenPushedInsideTheMargin) {
   const Vector3d g(12, 0, 0);
   const std::vector<Sphere> spheres = {Sphere{Vector3d(6, 0, 0), Vector3d::Zero(), 2.0}};

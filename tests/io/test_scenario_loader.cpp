@@ -1175,12 +1175,17 @@ TEST(ScenarioLoader, GuidanceDefaultsToARouteAndRejectsBadValues) {
   const Scenario defaults = parse_scenario(base_with("", ""));
   EXPECT_EQ(defaults.guidance.type, GuidanceKind::Route);
   EXPECT_DOUBLE_EQ(defaults.guidance.speed, 3.0);
-  const Scenario off = parse_scenario(base_with("guidance", "guidance: {type: none, speed: 2.5}\n"));
+  EXPECT_DOUBLE_EQ(defaults.guidance.deceleration, 2.0);
+  const Scenario off =
+      parse_scenario(base_with("guidance", "guidance: {type: none, speed: 2.5, deceleration: 0}\n"));
   EXPECT_EQ(off.guidance.type, GuidanceKind::None);
   EXPECT_DOUBLE_EQ(off.guidance.speed, 2.5);
-  const auto issues = issues_of(base_with("guidance", "guidance: {type: astar, speed: 0}\n"));
+  EXPECT_DOUBLE_EQ(off.guidance.deceleration, 0.0);
+  const auto issues =
+      issues_of(base_with("guidance", "guidance: {type: astar, speed: 0, deceleration: -1}\n"));
   EXPECT_NE(issue_at(issues, "guidance.type").message.find("route"), std::string::npos);
   EXPECT_FALSE(issue_at(issues, "guidance.speed").message.empty());
+  EXPECT_NE(issue_at(issues, "guidance.deceleration").message.find("in [0, 100]"), std::string::npos);
   const auto unknown = issues_of(base_with("guidance", "guidance: {kind: route}\n"));
   EXPECT_FALSE(issue_at(unknown, "guidance.kind").message.empty());
 }

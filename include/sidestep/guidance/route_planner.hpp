@@ -117,11 +117,16 @@ class RoutePlanner {
   /// Point of the route at arc length s (m), clamped to [0, length].
   Eigen::Vector3d point_at(double s) const;
 
-  /// Carrot sampler: out[k] = point_at(progress(position) + k * speed * sample_time), for the
-  /// NMPC's stage references k = 0..N (out.size() = N + 1). Points past the target are the
-  /// target. Before any plan, every point is `position`. Allocation-free.
+  /// Carrot sampler: out[k] = point_at(s_k), for the NMPC's stage references k = 0..N
+  /// (out.size() = N + 1), with s_0 = progress(position) and
+  ///   s_{k+1} = s_k + sample_time * min(speed, sqrt(2 * deceleration * (length - s_k))):
+  /// the carrot moves at `speed` and, with deceleration > 0 (m/s^2), slows down on its approach
+  /// as a body braking at that rate would, so that a short horizon that cannot see the stop
+  /// is not handed a reference it can only overshoot. deceleration = 0: constant speed up to
+  /// the target. Points past the target are the target. Before any plan, every point is
+  /// `position`. Allocation-free.
   void reference(const Eigen::Vector3d& position, double speed, double sample_time,
-                 std::span<Eigen::Vector3d> out) const;
+                 std::span<Eigen::Vector3d> out, double deceleration = 0.0) const;
 
  private:
   struct Ball {

@@ -79,13 +79,17 @@ struct SensingConfig {
 
 enum class GuidanceKind { None, Route };
 
-/// Beyond SPEC 2: `guidance: {type: route | none, speed: 3.0}` (NMPC only; the linear MPC
-/// flies straight to its target).
+/// Beyond SPEC 2: `guidance: {type: route | none, speed: 3.0, deceleration: 2.0}` (NMPC only;
+/// the linear MPC flies straight to its target).
 struct GuidanceConfig {
   /// route: the NMPC's per-stage references follow a shortest route around the inflated
   /// spheres (guidance/route_planner.hpp); none: every stage is pulled to the target (SPEC 1).
   GuidanceKind type = GuidanceKind::Route;
   double speed = 3.0;  ///< m/s, > 0: how fast the reference moves along the route
+  /// m/s^2, >= 0: the reference slows on its approach to the target as if braking at this rate
+  /// (RoutePlanner::reference), so the NMPC's short horizon brings the drone in without an
+  /// overshoot; 0 keeps `speed` up to the target.
+  double deceleration = 2.0;
 };
 
 struct SimulationConfig {

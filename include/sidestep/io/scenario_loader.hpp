@@ -39,6 +39,7 @@ inline constexpr long kMaxObstacleConstraints = 100000;  ///< N M, constraints p
 inline constexpr double kMaxLoggedPositions = 5e7;
 inline constexpr int kMaxSubsteps = 1000;             ///< simulation.substeps (truth RK4 steps per dt)
 inline constexpr double kMaxGuidanceSpeed = 100.0;   ///< guidance.speed (m/s)
+inline constexpr double kMaxGuidanceDeceleration = 100.0;  ///< guidance.deceleration (m/s^2)
 inline constexpr int kMaxSolverIterations = 1000000;  ///< controller.solver.max_iterations
 inline constexpr int kMaxGnssIntervals = 1000;        ///< entries of gnss.outages, and of gnss.glitches
 
