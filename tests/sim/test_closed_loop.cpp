@@ -241,6 +241,27 @@ TEST(ClosedLoop, GuidedFlightsAroundOneSphereAreWithinTenPercentOfTheShortestPat
   }
 }
 
+// The seed's static case starts rolled 1.0 rad and pitched 0.5 rad, moving: no controller can
+// fly its geometric shortest path (the 12.806 m straight line). The shortest path the model
+// can fly there, from the minimum-path optimal control problem solved by CasADi + IPOPT
+// (bench/minimum_path.py: same model, bounds, sphere and tolerance; every initial guess gives
+// the same optimum), is 15.453 m = 1.207 x the line. The guided NMPC, with GNSS noise and
+// process noise, must fly within 5 % of it and arrive, and with the approach deceleration
+// switched off it overshoots and flies more than 8 % over.
+TEST(ClosedLoop, TheSeedStaticCaseFliesWithinFivePercentOfTheShortestFlyablePath) {
+  constexpr double kShortestFlyable = 15.453;  // m, bench/minimum_path.py
+  Scenario s = load("static-obstacle");
+  const RunResult run = simulate(s);
+  EXPECT_TRUE(run.summary.reached);
+  EXPECT_FALSE(run.summary.collision);
+  EXPECT_NEAR(run.summary.shortest_path_length, 12.806, 1e-3);
+  EXPECT_GT(run.summary.path_length, kShortestFlyable);  // nothing flies shorter than the optimum
+  EXPECT_LE(run.summary.path_length, 1.05 * kShortestFlyable);
+  s.guidance.deceleration = 0.0;
+  const RunResult overshooting = simulate(s);
+  EXPECT_GT(overshooting.summary.path_length, 1.08 * kShortestFlyable);
+}
+
 // Guidance makes the path shorter than the NMPC alone on the symmetric case.
 TEST(ClosedLoop, GuidanceShortensTheFlightAroundASphereOnTheLine) {
   Scenario s = load("sphere-on-line");
