@@ -59,7 +59,6 @@
 // Setup (the constructor) validates and allocates; solve() allocates nothing, throws
 // nothing and returns a status.
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
 #include <Eigen/Eigenvalues>
 #include <algorithm>
@@ -333,13 +332,13 @@ class BoxLqSolver {
     State state_step = State::Zero();
     for (std::size_t k = 0; k < inputs_.size() && k < step.size(); ++k) {
       const Input& s = step[k];
-      total += state_step.dot(q_[k].lazyProduct(state_step)) +
+      total += quadratic_form(q_[k], state_step) +
                s.dot(r_[k] * s + 2.0 * s_[k].lazyProduct(state_step)) +
                proximal_weight_ * s.squaredNorm();
       const State next = a_[k].times(state_step) + b_[k].times(s);
       state_step = next;
     }
-    return total + state_step.dot(problem_.q_terminal.lazyProduct(state_step));
+    return total + quadratic_form(problem_.q_terminal, state_step);
   }
 
 
@@ -430,6 +429,13 @@ class BoxLqSolver {
                                   " must be positive semidefinite");
     }
     return symmetric;
+  }
+
+  // x'Mx for an nx x nx M, the product formed first: inside a dot, Eigen would compute each
+  // coefficient of Mx as a strided row sum.
+  static double quadratic_form(const StateMatrix& m, const State& x) {
+    const State mx = m.lazyProduct(x);
+    return x.dot(mx);
   }
 
   Input project(const Input& u) const {
@@ -561,13 +567,13 @@ class BoxLqSolver {
       }
       const Input input_step = trial_inputs_[k] - u;
       slope += gradient_[k].dot(input_step);
-      curvature += state_step.dot(q_[k].lazyProduct(state_step)) +
+      curvature += quadratic_form(q_[k], state_step) +
                    input_step.dot(r_[k] * input_step + 2.0 * s_[k].lazyProduct(state_step)) +
                    proximal_weight_ * input_step.squaredNorm();
       const State next = a_[k].times(state_step) + b_[k].times(input_step);
       state_step = next;
     }
-    curvature += state_step.dot(problem_.q_terminal.lazyProduct(state_step));
+    curvature += quadratic_form(problem_.q_terminal, state_step);
     return slope + 0.5 * curvature;
   }
 
@@ -635,61 +641,83 @@ class BoxLqSolver {
     return true;
   }
 
-  // H^{-1} = L^{-T} L^{-1} from the Cholesky factor L of H (the lower triangle of `llt`), by
-  // substitution: LLT::solve with a matrix right-hand side runs Eigen's blocked triangular
-  // kernel, which for nu x nu cost more than the rest of a stage (callgrind, NMPC replay).
-  static InputWeight inverse_from_cholesky(const InputWeight& llt) {
-    InputWeight l_inverse = InputWeight::Zero();
+  // H^{-1} = L^{-T} L^{-1} from the Cholesky factor H = L L' (into `inverse`), or false if
+  // a pivot is <= 0 (H not positive definite; a NaN pivot passes, as in Eigen::LLT, and the
+  // solve then ends NotFinite). Written out because Eigen::LLT is an out-of-line call that
+  // also computes H's L1 norm, and LLT::solve with a matrix right-hand side runs Eigen's
+  // blocked triangular kernel, which for nu x nu cost more than the rest of a stage
+  // (callgrind, NMPC replay).
+  static bool inverse_by_cholesky(const InputWeight& h, InputWeight& inverse) {
+    InputWeight l = InputWeight::Zero();
     for (int j = 0; j < NU; ++j) {
-      l_inverse(j, j) = 1.0 / llt(j, j);
+      double pivot = h(j, j);
+      for (int m = 0; m < j; ++m) pivot -= l(j, m) * l(j, m);
+      if (pivot <= 0.0) return false;
+      l(j, j) = std::sqrt(pivot);
       for (int i = j + 1; i < NU; ++i) {
-        double sum = 0.0;
-        for (int m = j; m < i; ++m) sum += llt(i, m) * l_inverse(m, j);
-        l_inverse(i, j) = -sum / llt(i, i);
+        double sum = h(i, j);
+        for (int m = 0; m < j; ++m) sum -= l(i, m) * l(j, m);
+        l(i, j) = sum / l(j, j);
       }
     }
-    return l_inverse.transpose().lazyProduct(l_inverse);
+    InputWeight l_inverse = InputWeight::Zero();
+    for (int j = 0; j < NU; ++j) {
+      l_inverse(j, j) = 1.0 / l(j, j);
+      for (int i = j + 1; i < NU; ++i) {
+        double sum = 0.0;
+        for (int m = j; m < i; ++m) sum += l(i, m) * l_inverse(m, j);
+        l_inverse(i, j) = -sum / l(i, i);
+      }
+    }
+    inverse = l_inverse.transpose().lazyProduct(l_inverse);
+    return true;
   }
 
   // With P = P_{k+1}:  H = R + B'PB (nu x nu), G = B'PA (nu x nx). On the free set F,
   // K = -H_FF^{-1} G_F (zero rows for held components) and
-  // P_k = Q + A'PA - G_F' H_FF^{-1} G_F.
+  // P_k = Q + A'PA - G_F' H_FF^{-1} G_F = Q + A'PA + G_F' K.
+  // P is symmetric, so A'PA = (PA)'A and G' = (PA)'B: with (PA)' formed once, every product
+  // with A or B is a sum of column updates (StageMatrix::left_multiplied), which vectorise;
+  // A'(PA) directly would update strided rows. G is kept transposed (nx x nu) for the same
+  // reason. Cost per stage for the NMPC (nx = 8, nu = 3, nnz(A) = 16, nnz(B) = 5): ~700
+  // multiply-adds.
   bool factorise_stage(std::size_t k) {
     const StateMatrix& p_next = cost_to_go_[k + 1];
     const StageMatrix<NX, NX>& a = a_[k];
     const StageMatrix<NX, NU>& b = b_[k];
     const InputMatrix pb = b.left_multiplied(p_next);
-    const StateMatrix pa = a.left_multiplied(p_next);
+    const StateMatrix pa_transposed = a.left_multiplied(p_next).transpose();  // A'P
     InputWeight h = r_[k] + b.transpose_multiplied(pb);
     h.diagonal().array() += proximal_weight_;
-    const GainMatrix g = s_[k] + a.transpose_multiplied(pb).transpose();
+    InputMatrix g_transposed = s_[k].transpose() + b.left_multiplied(pa_transposed);  // G'
     const Mask mask = free_mask_[k];
 
     // H with held rows/columns replaced by those of the identity: its inverse is H_FF^{-1}
-    // on F and the identity on the held part, so fixed-size algebra serves every F.
-    InputWeight h_free = h;
-    GainMatrix g_free = g;
+    // on F and the identity on the held part, so fixed-size algebra serves every F. (When
+    // every input is free, the common case, these loops change nothing.)
     for (int i = 0; i < NU; ++i) {
       if (is_free(mask, i)) continue;
-      h_free.row(i).setZero();
-      h_free.col(i).setZero();
-      h_free(i, i) = 1.0;
-      g_free.row(i).setZero();
+      h.row(i).setZero();
+      h.col(i).setZero();
+      h(i, i) = 1.0;
+      g_transposed.col(i).setZero();
     }
-    const Eigen::LLT<InputWeight> llt(h_free);
-    if (llt.info() != Eigen::Success) return false;
-    InputWeight h_inverse = inverse_from_cholesky(llt.matrixLLT());
+    InputWeight& h_inverse = hessian_inverse_[k];
+    if (!inverse_by_cholesky(h, h_inverse)) return false;
     for (int i = 0; i < NU; ++i) {
       if (is_free(mask, i)) continue;
       h_inverse.row(i).setZero();
       h_inverse.col(i).setZero();
     }
-    const GainMatrix gain = -h_inverse.lazyProduct(g_free);
-    const StateMatrix p =
-        q_[k] + a.transpose_multiplied(pa) + g_free.transpose().lazyProduct(gain);
-    cost_to_go_[k] = 0.5 * (p + p.transpose());
-    hessian_inverse_[k] = h_inverse;
-    gain_[k] = gain;
+    const InputMatrix gain_transposed = -g_transposed.lazyProduct(h_inverse);  // K'
+    gain_[k] = gain_transposed.transpose();
+    StateMatrix& p = cost_to_go_[k];
+    p = q_[k] + a.left_multiplied(pa_transposed) +
+        g_transposed.lazyProduct(gain_transposed.transpose());
+    // Exactly symmetric: the upper triangle from the lower (the two differ by rounding).
+    for (int j = 1; j < NX; ++j) {
+      for (int i = 0; i < j; ++i) p(i, j) = p(j, i);
+    }
     return true;
   }
 
@@ -731,12 +759,12 @@ class BoxLqSolver {
     for (std::size_t k = 0; k < n; ++k) {
       const State& x = states_[k];
       const Input& u = inputs_[k];
-      total += 0.5 * x.dot(q_[k].lazyProduct(x)) + u.dot(s_[k].lazyProduct(x)) + q_linear_[k].dot(x) +
+      total += 0.5 * quadratic_form(q_[k], x) + u.dot(s_[k].lazyProduct(x)) + q_linear_[k].dot(x) +
                0.5 * u.dot(r_[k] * u) + r_linear_[k].dot(u) +
                0.5 * proximal_weight_ * (u - proximal_center_[k]).squaredNorm();
     }
     const State& x_n = states_[n];
-    return total + 0.5 * x_n.dot(problem_.q_terminal.lazyProduct(x_n)) + q_terminal_linear_.dot(x_n);
+    return total + 0.5 * quadratic_form(problem_.q_terminal, x_n) + q_terminal_linear_.dot(x_n);
   }
 
   Problem problem_;

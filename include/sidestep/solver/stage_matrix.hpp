@@ -4,9 +4,9 @@
 // thrust-attitude model's 8 x 8 A has 16 non-zeros (an identity-like diagonal, the
 // position-velocity coupling and the attitude-to-acceleration block), its 8 x 3 B five.
 // The Riccati recursion multiplies them with dense cost-to-go matrices at every stage
-// (P A, A'(P A), P B, B'(P B), (P B)'A); over the entry list these cost nnz column (or
+// (P A, (P A)'A, P B, B'(P B), (P A)'B); over the entry list these cost nnz column (or
 // row) updates instead of a dense product's Rows x Cols of them, a third to a quarter of
-// the work for these models.
+// the work for these models. Products with a vector are dense (see times()).
 //
 // Why not Eigen::SparseMatrix: it allocates on assignment and its kernels are made for
 // large matrices; here the storage is a fixed array and a product is one short loop. A
@@ -52,36 +52,29 @@ class StageMatrix {
   const Dense& dense() const noexcept { return dense_; }
   int non_zeros() const noexcept { return count_; }
 
-  /// M x.
-  ColumnVector times(const RowVector& x) const noexcept {
-    if (!sparse_) return dense_.lazyProduct(x);
-    ColumnVector y = ColumnVector::Zero();
-    for (int e = 0; e < count_; ++e) {
-      const Entry& entry = entries_[static_cast<std::size_t>(e)];
-      y(entry.row) += entry.value * x(entry.col);
-    }
-    return y;
-  }
+  /// M x. Always dense: with SSE2 a fixed-size matrix-vector product costs about Cols
+  /// (Rows / 2 + 2) instructions, the entry loop about 10 per non-zero (callgrind: ~85
+  /// against ~160 for the NMPC's 8 x 8 A with 16 non-zeros), so the list pays off only for
+  /// the matrix products below, whose entries update whole columns.
+  ColumnVector times(const RowVector& x) const noexcept { return dense_.lazyProduct(x); }
 
-  /// M' x.
+  /// M' x (dense, as times()).
   RowVector transpose_times(const ColumnVector& x) const noexcept {
-    if (!sparse_) return dense_.transpose().lazyProduct(x);
-    RowVector y = RowVector::Zero();
-    for (int e = 0; e < count_; ++e) {
-      const Entry& entry = entries_[static_cast<std::size_t>(e)];
-      y(entry.col) += entry.value * x(entry.row);
-    }
-    return y;
+    return dense_.transpose().lazyProduct(x);
   }
 
   /// P M, for P with Rows columns.
   template <int R>
   Eigen::Matrix<double, R, Cols> left_multiplied(const Eigen::Matrix<double, R, Rows>& p) const noexcept {
-    if (!sparse_) return p.lazyProduct(dense_);
-    Eigen::Matrix<double, R, Cols> out = Eigen::Matrix<double, R, Cols>::Zero();
-    for (int e = 0; e < count_; ++e) {
-      const Entry& entry = entries_[static_cast<std::size_t>(e)];
-      out.col(entry.col) += entry.value * p.col(entry.row);
+    Eigen::Matrix<double, R, Cols> out;  // one return path, so it is built in place
+    if (sparse_) {
+      out.setZero();
+      for (int e = 0; e < count_; ++e) {
+        const Entry& entry = entries_[static_cast<std::size_t>(e)];
+        out.col(entry.col) += entry.value * p.col(entry.row);
+      }
+    } else {
+      out = p.lazyProduct(dense_);
     }
     return out;
   }
@@ -89,11 +82,15 @@ class StageMatrix {
   /// M' N, for N with Rows rows.
   template <int C>
   Eigen::Matrix<double, Cols, C> transpose_multiplied(const Eigen::Matrix<double, Rows, C>& n) const noexcept {
-    if (!sparse_) return dense_.transpose().lazyProduct(n);
-    Eigen::Matrix<double, Cols, C> out = Eigen::Matrix<double, Cols, C>::Zero();
-    for (int e = 0; e < count_; ++e) {
-      const Entry& entry = entries_[static_cast<std::size_t>(e)];
-      out.row(entry.col) += entry.value * n.row(entry.row);
+    Eigen::Matrix<double, Cols, C> out;  // one return path, so it is built in place
+    if (sparse_) {
+      out.setZero();
+      for (int e = 0; e < count_; ++e) {
+        const Entry& entry = entries_[static_cast<std::size_t>(e)];
+        out.row(entry.col) += entry.value * n.row(entry.row);
+      }
+    } else {
+      out = dense_.transpose().lazyProduct(n);
     }
     return out;
   }
