@@ -1,0 +1,208 @@
+// BoxLqSolver against the DARE gain over long horizons, and its warm starts (shifted, from
+// the solution), regularisation of a singular input weight and iteration budget. References:
+// box_lq_reference.hpp.
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <stdexcept>
+#include <vector>
+
+#include "box_lq_reference.hpp"
+#include "sidestep/solver/box_lq.hpp"
+
+namespace sidestep {
+namespace {
+
+using namespace box_lq_test;
+
+// u_0 is linear in x0 with zero linear terms and inactive bounds: column j of the first
+// gain is u_0 for x0 = e_j.
+template <int NX, int NU>
+Eigen::Matrix<double, NU, NX> first_gain(BoxLqSolver<NX, NU>& solver) {
+  Eigen::Matrix<double, NU, NX> gain;
+  for (int j = 0; j < NX; ++j) {
+    solver.cold_start();
+    const BoxLqStats stats = solver.solve(BoxLqSolver<NX, NU>::State::Unit(j), {});
+    EXPECT_EQ(stats.status, SolverStatus::Converged);
+    gain.col(j) = solver.inputs().front();
+  }
+  return gain;
+}
+
+TEST(BoxLq, LongHorizonFirstGainMatchesTheDareLqrGain) {
+  {
+    // The double integrator at ts = 0.2 (Euler) with the seed's unit weights.
+    BoxLqSolver<6, 3>::Problem p;
+    p.horizon = 300;
+    p.a.setIdentity();
+    p.a.topRightCorner<3, 3>() = 0.2 * Eigen::Matrix3d::Identity();
+    p.b.setZero();
+    p.b.bottomRows<3>() = 0.2 * Eigen::Matrix3d::Identity();
+    p.q = 2.0 * BoxLqSolver<6, 3>::StateMatrix::Identity();
+    p.r = 2.0 * Eigen::Matrix3d::Identity();
+    p.q_terminal = p.q;
+    BoxLqSolver<6, 3> solver(p);
+    const Eigen::Matrix<double, 3, 6> lqr = dare_gain<6, 3>(p);
+    EXPECT_LE((first_gain(solver) - lqr).cwiseAbs().maxCoeff(), 1e-8);
+  }
+  {
+    // A random open-loop unstable system.
+    std::mt19937 rng(5);
+    BoxLqSolver<4, 2>::Problem p;
+    p.horizon = 400;
+    p.a = random_gaussian<Eigen::Matrix4d>(rng) * (1.2 / 2.0);
+    p.b = random_gaussian<Eigen::Matrix<double, 4, 2>>(rng);
+    p.q = random_weight<4>(rng, 0.1, false);
+    p.r = random_weight<2>(rng, 0.1, false);
+    p.q_terminal = Eigen::Matrix4d::Zero();
+    BoxLqSolver<4, 2> solver(p);
+    const Eigen::Matrix<double, 2, 4> lqr = dare_gain<4, 2>(p);
+    EXPECT_LE((first_gain(solver) - lqr).cwiseAbs().maxCoeff(), 1e-8 * std::max(1.0, lqr.cwiseAbs().maxCoeff()));
+  }
+}
+
+// A receding-horizon sequence: x0 moves by the first input of each solution.
+//
+// Not asserted per step: with these random problems (terminal weight unrelated to the
+// cost-to-go, random linear terms) the optimal plan is not time-consistent, so even at a
+// steady state the shifted plan is far from the new optimum (KKT residual ~5 where the
+// solution's is 1e-15) and sits on a different face; an active-set method needs as many
+// iterations as the face changes it must make, and from that guess it can need one more
+// than from P(0) (21 of 200 steps here). What holds: the same answer, and fewer or equal
+// iterations over the sequence. When the shift is right (the next test) it is one step.
+TEST(BoxLq, ShiftedWarmStartGivesTheSameAnswerInNoMoreIterationsOverASequence) {
+  std::mt19937 rng(41);
+  int warm_total = 0, cold_total = 0;
+  for (int sequence = 0; sequence < 10; ++sequence) {
+    const Instance<6, 3> in = random_instance<6, 3>(rng, 15);
+    BoxLqSolver<6, 3> warm(in.problem), cold(in.problem);
+    Eigen::Matrix<double, 6, 1> x = in.x0;
+    for (int step = 0; step < 20; ++step) {
+      if (step > 0) warm.shift_warm_start();
+      cold.cold_start();
+      const BoxLqStats warm_stats = warm.solve(x, in.linear);
+      const BoxLqStats cold_stats = cold.solve(x, in.linear);
+      ASSERT_EQ(warm_stats.status, SolverStatus::Converged);
+      ASSERT_EQ(cold_stats.status, SolverStatus::Converged);
+      const Eigen::VectorXd difference = stacked<6, 3>(warm.inputs()) - stacked<6, 3>(cold.inputs());
+      EXPECT_LE(difference.cwiseAbs().maxCoeff(), 1e-9) << "sequence " << sequence << " step " << step;
+      warm_total += warm_stats.iterations;
+      cold_total += cold_stats.iterations;
+      x = (in.problem.a * x + in.problem.b * warm.inputs().front()).eval();
+    }
+  }
+  EXPECT_LE(warm_total, cold_total);
+  RecordProperty("warm_iterations", warm_total);
+  RecordProperty("cold_iterations", cold_total);
+}
+
+// With the DARE solution P as terminal weight (and no linear terms) the shift is exact:
+// if the last input of plan j and the LQR input K x_N at its final state are inside the
+// box, plan j+1 is plan j's tail followed by K x_N (the principle of optimality, since
+// x'Px is the unconstrained cost-to-go and a lower bound of the constrained one). The
+// shifted guess then differs from the optimum only in a free component of the last stage
+// and sits on the optimal face: one Newton step lands on the optimum.
+TEST(BoxLq, ShiftedWarmStartWithTheLqrTerminalWeightTakesOneNewtonStep) {
+  // The double integrator at ts = 0.2 (Euler) with tight acceleration bounds.
+  BoxLqSolver<6, 3>::Problem p;
+  p.horizon = 20;
+  p.a.setIdentity();
+  p.a.topRightCorner<3, 3>() = 0.2 * Eigen::Matrix3d::Identity();
+  p.b.setZero();
+  p.b.bottomRows<3>() = 0.2 * Eigen::Matrix3d::Identity();
+  p.q = 2.0 * BoxLqSolver<6, 3>::StateMatrix::Identity();
+  p.r = 2.0 * Eigen::Matrix3d::Identity();
+  p.q_terminal = dare_cost<6, 3>(p);
+  p.u_min = Eigen::Vector3d(-0.3, -0.5, -0.2);
+  p.u_max = Eigen::Vector3d(0.3, 0.5, 0.2);
+  const Eigen::Matrix<double, 3, 6> lqr = dare_gain<6, 3>(p);
+  BoxLqSolver<6, 3> warm(p), cold(p);
+  Eigen::Matrix<double, 6, 1> x;
+  x << 6.0, 3.0, 5.0, 0.6, 0.7, 0.4;
+  int exact_shifts = 0, cold_needed_more = 0;
+  bool shift_is_exact = false;
+  for (int step = 0; step < 150; ++step) {
+    if (step > 0) warm.shift_warm_start();
+    cold.cold_start();
+    const BoxLqStats warm_stats = warm.solve(x, {});
+    const BoxLqStats cold_stats = cold.solve(x, {});
+    ASSERT_EQ(warm_stats.status, SolverStatus::Converged);
+    ASSERT_EQ(cold_stats.status, SolverStatus::Converged);
+    EXPECT_LE((stacked<6, 3>(warm.inputs()) - stacked<6, 3>(cold.inputs())).cwiseAbs().maxCoeff(), 1e-9);
+    if (shift_is_exact) {
+      ++exact_shifts;
+      EXPECT_LE(warm_stats.iterations, 1) << "step " << step;
+      cold_needed_more += cold_stats.iterations > 1 ? 1 : 0;
+    }
+    const Eigen::Vector3d last = warm.inputs().back();
+    const Eigen::Vector3d next = lqr * warm.states().back();
+    auto inside = [&](const Eigen::Vector3d& u) {
+      return (u.array() > p.u_min.array()).all() && (u.array() < p.u_max.array()).all();
+    };
+    shift_is_exact = inside(last) && inside(next);
+    x = (p.a * x + p.b * warm.inputs().front()).eval();
+  }
+  EXPECT_GE(exact_shifts, 80);  // 104 of 150
+  EXPECT_GE(cold_needed_more, 10) << "the bounds must be active in some of these plans";
+}
+
+TEST(BoxLq, WarmStartFromTheSolutionConvergesWithoutANewtonStep) {
+  std::mt19937 rng(43);
+  const Instance<6, 3> in = random_instance<6, 3>(rng, 12);
+  BoxLqSolver<6, 3> solver(in.problem);
+  ASSERT_EQ(solver.solve(in.x0, in.linear).status, SolverStatus::Converged);
+  const std::vector<Eigen::Vector3d> solution = solver.inputs();
+  BoxLqSolver<6, 3> other(in.problem);
+  other.warm_start(solution);
+  const BoxLqStats stats = other.solve(in.x0, in.linear);
+  EXPECT_EQ(stats.status, SolverStatus::Converged);
+  EXPECT_EQ(stats.iterations, 0);
+  EXPECT_EQ((stacked<6, 3>(other.inputs())), (stacked<6, 3>(solution)));
+}
+
+TEST(BoxLq, SingularInputWeightIsRegularisedAndSolvedExactly) {
+  std::mt19937 rng(51);
+  for (int trial = 0; trial < 10; ++trial) {
+    Instance<4, 2> in = random_instance<4, 2>(rng, 6);
+    in.problem.r.setZero();
+    in.linear.r.setZero();
+    BoxLqSolver<4, 2> solver(in.problem);
+    EXPECT_TRUE(solver.input_weight_regularised());
+    EXPECT_EQ(solver.problem().r, kBoxLqInputRegularisation * Eigen::Matrix2d::Identity());
+    ASSERT_EQ(solver.solve(in.x0, in.linear).status, SolverStatus::Converged);
+    in.problem.r = solver.problem().r;  // the problem actually solved
+    EXPECT_LE(kkt_conditions(in, solver.inputs()).worst(), 1e-8);
+  }
+}
+
+TEST(BoxLq, BudgetOfOneNewtonStepReturnsAFeasibleImprovedIterate) {
+  std::mt19937 rng(61);
+  int cut_short = 0;
+  for (int trial = 0; trial < 20; ++trial) {
+    const Instance<6, 3> in = random_instance<6, 3>(rng, 20);
+    BoxLqParams params;
+    params.max_iterations = 1;
+    BoxLqSolver<6, 3> solver(in.problem, params);
+    const BoxLqStats stats = solver.solve(in.x0, in.linear);
+    if (stats.status != SolverStatus::MaxIterations) continue;
+    ++cut_short;
+    EXPECT_EQ(stats.iterations, 1);
+    EXPECT_EQ(kkt_conditions(in, solver.inputs()).primal, 0.0);
+    // Better than the cold start P(0), no better than the optimum.
+    const std::vector<Eigen::Vector3d> cold(static_cast<std::size_t>(in.problem.horizon),
+                                            Eigen::Vector3d::Zero().cwiseMax(in.problem.u_min).cwiseMin(in.problem.u_max));
+    EXPECT_NEAR(stats.cost, objective(in, solver.inputs()), 1e-9 * std::max(1.0, std::abs(stats.cost)));
+    EXPECT_LT(stats.cost, objective(in, cold));
+    BoxLqSolver<6, 3> full(in.problem);
+    const BoxLqStats optimum = full.solve(in.x0, in.linear);
+    EXPECT_GE(stats.cost, optimum.cost - 1e-12 * std::abs(optimum.cost));
+  }
+  EXPECT_GE(cut_short, 5);
+}
+
+}  // namespace
+}  // namespace sidestep
