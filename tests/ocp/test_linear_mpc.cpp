@@ -18,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "../solver/dense_box_qp.hpp"
 #include "sidestep/io/scenario_loader.hpp"
 #include "sidestep/sim/closed_loop.hpp"
 
@@ -47,10 +48,8 @@ void spec_matrices(Integrator integrator, double ts, Matrix6& a, Matrix63& b) {
 
 // The OCP of SPEC 1 in the stacked inputs U = [u_0; ...; u_{N-1}] (3N):
 //   J(U) = 1/2 U'HU + c'U + const, with the state prediction X = Phi x0 + Gamma U.
-struct DenseMpc {
-  Eigen::MatrixXd hessian;  // 3N x 3N
-  Eigen::VectorXd linear;   // 3N
-  Eigen::VectorXd lo, hi;   // 3N
+// hessian (3N x 3N), linear, lo, hi (3N) for the dense reference solver.
+struct DenseMpc : test::DenseBoxQp {
   Matrix6 a;
   Matrix63 b;
 };
@@ -97,39 +96,14 @@ DenseMpc dense_mpc(const LinearMpcParams& p, const State& x0, const Eigen::Vecto
   return d;
 }
 
-Eigen::VectorXd project(const DenseMpc& d, const Eigen::VectorXd& u) {
-  return u.cwiseMax(d.lo).cwiseMin(d.hi);
-}
-
 // ||U - P(U - grad J(U))||_inf with the dense gradient HU + c.
 double dense_kkt_residual(const DenseMpc& d, const Eigen::VectorXd& u) {
-  return (u - project(d, u - (d.hessian * u + d.linear))).cwiseAbs().maxCoeff();
+  return test::projected_gradient_residual(d, u);
 }
 
-// FISTA with adaptive restart on the dense QP, to a residual of 1e-13.
+// The dense reference solver (tests/solver/dense_box_qp.hpp), to a residual of 1e-13.
 Eigen::VectorXd solve_by_projected_gradient(const DenseMpc& d, double* residual_out) {
-  const double lipschitz =
-      Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(d.hessian).eigenvalues().maxCoeff();
-  const double step = 1.0 / lipschitz;
-  Eigen::VectorXd u = project(d, Eigen::VectorXd::Zero(d.linear.size()));
-  Eigen::VectorXd y = u;
-  double t = 1.0;
-  double residual = std::numeric_limits<double>::infinity();
-  for (int iteration = 0; iteration < 2000000 && residual >= 1e-13; ++iteration) {
-    const Eigen::VectorXd u_next = project(d, y - step * (d.hessian * y + d.linear));
-    const double t_next = 0.5 * (1.0 + std::sqrt(1.0 + 4.0 * t * t));
-    if ((y - u_next).dot(u_next - u) > 0.0) {  // restart when momentum points uphill
-      y = u_next;
-      t = 1.0;
-    } else {
-      y = u_next + ((t - 1.0) / t_next) * (u_next - u);
-      t = t_next;
-    }
-    u = u_next;
-    residual = dense_kkt_residual(d, u);
-  }
-  *residual_out = residual;
-  return u;
+  return test::solve_by_projected_gradient(d, 2000000, residual_out);
 }
 
 Eigen::VectorXd stacked(const std::vector<Input>& u) {

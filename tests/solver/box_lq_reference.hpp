@@ -8,6 +8,8 @@
 // file it was the build's longest step (under the sanitizers' flags ~10 min and 10 GB alone).
 // The eigen- and LDLT solvers here are dynamic-size, so one instantiation serves every size.
 
+#include <gtest/gtest.h>
+
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
@@ -17,6 +19,7 @@
 #include <string>
 #include <vector>
 
+#include "dense_box_qp.hpp"
 #include "sidestep/solver/box_lq.hpp"
 
 namespace sidestep::box_lq_test {
@@ -175,11 +178,7 @@ double objective(const Instance<NX, NU>& in,
 
 // The condensed QP in U = [u_0; ...; u_{N-1}]: f = 1/2 U'HU + c'U + const, built from
 // X = [x_1; ...; x_N] = Phi x0 + Gamma U.
-struct DenseQp {
-  Eigen::MatrixXd hessian;
-  Eigen::VectorXd linear;
-  Eigen::VectorXd lo, hi;
-};
+using DenseQp = test::DenseBoxQp;
 
 template <int NX, int NU>
 DenseQp condense(const Instance<NX, NU>& in) {
@@ -273,35 +272,9 @@ inline Eigen::VectorXd solve_by_enumeration(const DenseQp& qp) {
   return Eigen::VectorXd::Zero(n);
 }
 
-inline Eigen::VectorXd project(const DenseQp& qp, const Eigen::VectorXd& u) {
-  return u.cwiseMax(qp.lo).cwiseMin(qp.hi);
-}
-
-// FISTA with adaptive restart on the dense QP, to a projected-gradient residual of 1e-13.
+// The dense reference solver, to a projected-gradient residual of 1e-13.
 inline Eigen::VectorXd solve_by_projected_gradient(const DenseQp& qp, double* residual_out) {
-  const double lipschitz =
-      Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(qp.hessian).eigenvalues().maxCoeff();
-  const double step = 1.0 / lipschitz;
-  Eigen::VectorXd u = project(qp, Eigen::VectorXd::Zero(qp.linear.size()));
-  Eigen::VectorXd y = u;
-  double t = 1.0;
-  double residual = kInf;
-  for (int iteration = 0; iteration < 400000; ++iteration) {
-    const Eigen::VectorXd u_next = project(qp, y - step * (qp.hessian * y + qp.linear));
-    const double t_next = 0.5 * (1.0 + std::sqrt(1.0 + 4.0 * t * t));
-    if ((y - u_next).dot(u_next - u) > 0.0) {  // restart when momentum points uphill
-      y = u_next;
-      t = 1.0;
-    } else {
-      y = u_next + ((t - 1.0) / t_next) * (u_next - u);
-      t = t_next;
-    }
-    u = u_next;
-    residual = (u - project(qp, u - (qp.hessian * u + qp.linear))).cwiseAbs().maxCoeff();
-    if (residual < 1e-13) break;
-  }
-  *residual_out = residual;
-  return u;
+  return test::solve_by_projected_gradient(qp, 400000, residual_out);
 }
 
 template <int NX, int NU>

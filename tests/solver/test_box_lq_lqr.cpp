@@ -19,6 +19,20 @@ namespace {
 
 using namespace box_lq_test;
 
+// The double integrator at ts = 0.2 (Euler) with the seed's unit weights (Q = R = 2 I) and
+// no input bounds; each caller sets the terminal weight.
+BoxLqSolver<6, 3>::Problem double_integrator(int horizon) {
+  BoxLqSolver<6, 3>::Problem p;
+  p.horizon = horizon;
+  p.a.setIdentity();
+  p.a.topRightCorner<3, 3>() = 0.2 * Eigen::Matrix3d::Identity();
+  p.b.setZero();
+  p.b.bottomRows<3>() = 0.2 * Eigen::Matrix3d::Identity();
+  p.q = 2.0 * BoxLqSolver<6, 3>::StateMatrix::Identity();
+  p.r = 2.0 * Eigen::Matrix3d::Identity();
+  return p;
+}
+
 // u_0 is linear in x0 with zero linear terms and inactive bounds: column j of the first
 // gain is u_0 for x0 = e_j.
 template <int NX, int NU>
@@ -35,15 +49,7 @@ Eigen::Matrix<double, NU, NX> first_gain(BoxLqSolver<NX, NU>& solver) {
 
 TEST(BoxLq, LongHorizonFirstGainMatchesTheDareLqrGain) {
   {
-    // The double integrator at ts = 0.2 (Euler) with the seed's unit weights.
-    BoxLqSolver<6, 3>::Problem p;
-    p.horizon = 300;
-    p.a.setIdentity();
-    p.a.topRightCorner<3, 3>() = 0.2 * Eigen::Matrix3d::Identity();
-    p.b.setZero();
-    p.b.bottomRows<3>() = 0.2 * Eigen::Matrix3d::Identity();
-    p.q = 2.0 * BoxLqSolver<6, 3>::StateMatrix::Identity();
-    p.r = 2.0 * Eigen::Matrix3d::Identity();
+    BoxLqSolver<6, 3>::Problem p = double_integrator(300);
     p.q_terminal = p.q;
     BoxLqSolver<6, 3> solver(p);
     const Eigen::Matrix<double, 3, 6> lqr = dare_gain<6, 3>(p);
@@ -107,15 +113,8 @@ TEST(BoxLq, ShiftedWarmStartGivesTheSameAnswerInNoMoreIterationsOverASequence) {
 // shifted guess then differs from the optimum only in a free component of the last stage
 // and sits on the optimal face: one Newton step lands on the optimum.
 TEST(BoxLq, ShiftedWarmStartWithTheLqrTerminalWeightTakesOneNewtonStep) {
-  // The double integrator at ts = 0.2 (Euler) with tight acceleration bounds.
-  BoxLqSolver<6, 3>::Problem p;
-  p.horizon = 20;
-  p.a.setIdentity();
-  p.a.topRightCorner<3, 3>() = 0.2 * Eigen::Matrix3d::Identity();
-  p.b.setZero();
-  p.b.bottomRows<3>() = 0.2 * Eigen::Matrix3d::Identity();
-  p.q = 2.0 * BoxLqSolver<6, 3>::StateMatrix::Identity();
-  p.r = 2.0 * Eigen::Matrix3d::Identity();
+  // The double integrator with tight acceleration bounds.
+  BoxLqSolver<6, 3>::Problem p = double_integrator(20);
   p.q_terminal = dare_cost<6, 3>(p);
   p.u_min = Eigen::Vector3d(-0.3, -0.5, -0.2);
   p.u_max = Eigen::Vector3d(0.3, 0.5, 0.2);
