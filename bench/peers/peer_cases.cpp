@@ -17,15 +17,14 @@
 //   dynamic-obstacle  the seed's moving sphere at N = 20
 //   field-4           the static case plus 3 spheres around its path, N = 20
 //   field-16          the static case plus 15 spheres around its path, N = 40
-// The extra spheres are placed as bench/bench_nmpc.cpp's add_spheres places them (the same
-// rule, copied: a third of them reach 0.3 m into their keep-out shell, so that their
-// constraints are active; the rest stand 1 m clear, off to alternating sides).
+// The extra spheres are placed by bench/replay_spheres.hpp, as in bench/bench_nmpc.cpp: a
+// third of them reach 0.3 m into their keep-out shell, so that their constraints are active;
+// the rest stand 1 m clear, off to alternating sides.
 // --smoke records only the static case and only its first 10 steps.
 //
 // Exit codes: 0 done, 2 usage or bad input (message on stderr, nothing written).
 
 #include <Eigen/Core>
-#include <Eigen/Geometry>  // cross
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -41,6 +40,7 @@
 #include <string>
 #include <vector>
 
+#include "../replay_spheres.hpp"
 #include "sidestep/io/scenario_loader.hpp"
 #include "sidestep/ocp/nmpc.hpp"
 #include "sidestep/sim/closed_loop.hpp"
@@ -74,32 +74,7 @@ Scenario seed_scenario(const std::string& file, int horizon) {
   return s;
 }
 
-/// bench/bench_nmpc.cpp's add_spheres (same rule, see the file comment): adds
-/// num_spheres - 1 spheres around `path`, spread between 1 s in and 2.5 m before the target.
-void add_spheres(Scenario& s, int num_spheres, const std::vector<Eigen::Vector3d>& path) {
-  const int added = num_spheres - 1;
-  if (added <= 0) return;
-  const std::size_t first = std::min<std::size_t>(20, path.size() - 1);
-  std::size_t last = first;
-  while (last + 1 < path.size() && (path[last] - s.target_position).norm() > 2.5) ++last;
-  for (int j = 0; j < added; ++j) {
-    const std::size_t k = first + static_cast<std::size_t>((last - first) * (j + 0.5) / added);
-    const Eigen::Vector3d heading = (path[std::min(k + 1, path.size() - 1)] - path[k - 1]);
-    Eigen::Vector3d side = heading.cross(Eigen::Vector3d::UnitZ());
-    if (side.norm() < 1e-9) side = Eigen::Vector3d::UnitX();
-    side.normalize();
-    const Eigen::Vector3d up = side.cross(heading).normalized();
-    const bool reaching = j % 3 == 0;
-    const double sign = (j / 2) % 2 == 0 ? 1.0 : -1.0;
-    Sphere sphere;
-    sphere.radius = reaching ? 0.4 : 0.6;
-    const double keep_out = sphere.radius + s.safety_margin;
-    const double distance = reaching ? keep_out - 0.3 : keep_out + 1.0;
-    const Eigen::Vector3d lateral = sign * (j % 2 == 0 ? side : up);
-    sphere.center = path[k] + distance * lateral;
-    s.obstacles.push_back(sphere);
-  }
-}
+using sidestep::bench::add_spheres;  // bench/replay_spheres.hpp
 
 /// One case: the OCP as the NMPC poses it, and the recorded closed loop.
 json record_case(const std::string& name, const Scenario& s, const sidestep::RunResult& run,
