@@ -8,7 +8,8 @@
 //   cpu_median_us, cpu_p99_us   the same in thread CPU time (what a step costs when other
 //                               processes share the cores; the wall figures then include
 //                               waiting for one)
-//   mean_iterations             PANOC iterations per step (summed over the ALM rounds)
+//   mean_iterations             inner iterations per step (Gauss-Newton QPs or PANOC
+//                               iterations, summed over the ALM rounds)
 //   max_violation               worst max_i c_i of a step's plan (m^2; 0 when feasible)
 //   unconverged                 steps whose status was not `converged`
 //   max_iteration_steps         steps that used up the iteration budget
@@ -16,8 +17,9 @@
 //
 // Cases: N in {10, 20, 40} x M in {1, 4, 16} (M = 1 is the seed's sphere; the others are
 // added around the path of the seed's run at that N, a third of them reaching into it so
-// that their constraints are active, the rest off to the sides), and "static-obstacle N=20
-// 1 sphere", the seed's scenario exactly but for the horizon (also the seed's own N = 14).
+// that their constraints are active, the rest off to the sides), "static-obstacle N=20
+// 1 sphere", the seed's scenario exactly but for the horizon (also the seed's own N = 14),
+// and the seed's dynamic-obstacle scenario at N = 20 and 40.
 //
 //   build/bench_nmpc [--benchmark_filter=static-obstacle]
 //
@@ -36,6 +38,7 @@
 #include <map>
 #include <span>
 #include <string>
+#include <tuple>
 #include <utility>
 #include <vector>
 
@@ -53,12 +56,12 @@ using sidestep::Scenario;
 using sidestep::Sphere;
 using sidestep::ThrustAttitude;
 
-/// The seed's static-obstacle scenario, flown as SPEC 1 poses the problem: every stage is
-/// pulled to the target (no route guidance), so that the recorded loop solved the problems
-/// the replay solves.
-Scenario seed_scenario() {
+/// A seed scenario (scenarios/<name>.yaml), flown as SPEC 1 poses the problem: every stage
+/// is pulled to the target (no route guidance), so that the recorded loop solved the
+/// problems the replay solves.
+Scenario seed_scenario(const std::string& name) {
   Scenario s =
-      sidestep::load_scenario(std::string(SIDESTEP_SOURCE_DIR) + "/scenarios/static-obstacle.yaml");
+      sidestep::load_scenario(std::string(SIDESTEP_SOURCE_DIR) + "/scenarios/" + name + ".yaml");
   s.guidance.type = sidestep::GuidanceKind::None;
   return s;
 }
@@ -72,18 +75,21 @@ struct Recording {
   std::vector<double> times;                  // K (s)
 };
 
-/// Flies the case once (cached per horizon and sphere count); more than one sphere needs
-/// the seed's run at that horizon first, for the path the spheres are placed around.
-const Recording& recording(int horizon, int num_spheres) {
-  static std::map<std::pair<int, int>, Recording> cache;
-  const auto key = std::make_pair(horizon, num_spheres);
+/// Flies the case once (cached per scenario, horizon and sphere count); more than one sphere
+/// needs the scenario's own run at that horizon first, for the path the spheres are placed
+/// around.
+const Recording& recording(const std::string& name, int horizon, int num_spheres) {
+  static std::map<std::tuple<std::string, int, int>, Recording> cache;
+  const auto key = std::make_tuple(name, horizon, num_spheres);
   if (const auto it = cache.find(key); it != cache.end()) return it->second;
   Recording rec;
-  rec.scenario = seed_scenario();
+  rec.scenario = seed_scenario(name);
   rec.scenario.controller.horizon = horizon;
   if (num_spheres > 1) {
     std::vector<Eigen::Vector3d> path;
-    for (const ThrustAttitude::State& x : recording(horizon, 1).states) path.push_back(x.head<3>());
+    for (const ThrustAttitude::State& x : recording(name, horizon, 1).states) {
+      path.push_back(x.head<3>());
+    }
     add_spheres(rec.scenario, num_spheres, path);
   }
   const sidestep::RunResult run = sidestep::simulate(rec.scenario);
@@ -95,10 +101,10 @@ const Recording& recording(int horizon, int num_spheres) {
   }
   const sidestep::RunSummary& sum = run.summary;
   std::fprintf(stderr,
-               "[ recording ] N=%d spheres=%d: reached %d (t %.2f s), collision %d, min "
+               "[ recording ] %s N=%d spheres=%d: reached %d (t %.2f s), collision %d, min "
                "clearance %.3f m, closed-loop median %.3f ms p99 %.3f ms, %d steps not "
                "converged\n",
-               horizon, num_spheres, sum.reached ? 1 : 0, sum.time_to_target.value_or(-1.0),
+               name.c_str(), horizon, num_spheres, sum.reached ? 1 : 0, sum.time_to_target.value_or(-1.0),
                sum.collision ? 1 : 0, sum.min_clearance.value_or(-1.0), sum.solve_time_ms.median,
                sum.solve_time_ms.p99, sum.steps_not_converged);
   return cache.emplace(key, std::move(rec)).first->second;
@@ -120,8 +126,9 @@ double percentile(std::vector<double> values, double q) {  // nearest rank, as s
 }
 
 void replay(benchmark::State& state, int horizon, int num_spheres,
-            sidestep::InnerMethod method = sidestep::InnerMethod::GaussNewton) {
-  const Recording& rec = recording(horizon, num_spheres);
+            sidestep::InnerMethod method = sidestep::InnerMethod::GaussNewton,
+            const char* scenario = "static-obstacle") {
+  const Recording& rec = recording(scenario, horizon, num_spheres);
   const Scenario& s = rec.scenario;
   NmpcParams params = sidestep::nmpc_params(s);
   params.method = method;
@@ -197,6 +204,17 @@ BENCHMARK_CAPTURE(replay, static-obstacle N=20 1 sphere PANOC, 20, 1,
 BENCHMARK_CAPTURE(replay, static-obstacle N=14 1 sphere (seed horizon), 14, 1)
     ->UseManualTime()
     ->Iterations(5)
+    ->Unit(benchmark::kMillisecond);
+// The seed's moving sphere (it crosses the path; the constraints stay active for seconds).
+BENCHMARK_CAPTURE(replay, dynamic-obstacle N=20, 20, 1, sidestep::InnerMethod::GaussNewton,
+                  "dynamic-obstacle")
+    ->UseManualTime()
+    ->Iterations(3)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(replay, dynamic-obstacle N=40, 40, 1, sidestep::InnerMethod::GaussNewton,
+                  "dynamic-obstacle")
+    ->UseManualTime()
+    ->Iterations(3)
     ->Unit(benchmark::kMillisecond);
 
 }  // namespace

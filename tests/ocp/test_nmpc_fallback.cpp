@@ -1,6 +1,7 @@
 // Nmpc's fallback (issue 9): a failed solve is replaced by the shifted previous plan when it
 // keeps clear of the keep-out shells, else by a braking plan checked against them, and the
-// controller warm-starts from what it applied, never from the failed iterate.
+// controller warm-starts from what it applied, never from the failed iterate. Also the warm
+// start's penalty schedule (one factor back per step).
 
 #include <gtest/gtest.h>
 
@@ -116,6 +117,29 @@ TEST(NmpcFallback, ANonFiniteStateKeepsTheShiftedPlanAndNeverPropagatesNan) {
   EXPECT_TRUE(nmpc.planned_inputs().allFinite());
   const ControlCommand next = nmpc.step(cruising(), 0.1, kTarget, {});
   EXPECT_EQ(next.status, SolverStatus::Converged);
+}
+
+// The warm start gives back the penalty a hard step grew, one penalty_factor per step (down
+// to the initial penalty), and keeps the shifted multipliers: a sphere just ahead on the
+// cruise line makes the ALM raise rho; with the sphere gone far aside the next solve needs
+// no increase, so it ends at the reduced rho.
+TEST(NmpcWarmStart, ThePenaltyFallsByOneFactorPerStep) {
+  Nmpc<ThrustAttitude> nmpc(ThrustAttitude{}, params(1));
+  const AlmParams& alm = nmpc.params().alm;
+  const std::vector<Sphere> ahead{{Eigen::Vector3d(2.0, 0.0, 5.0), Eigen::Vector3d::Zero(), 0.6}};
+  const ControlCommand first = nmpc.step(cruising(), 0.0, kTarget, ahead);
+  ASSERT_EQ(first.status, SolverStatus::Converged);
+  const double grown = nmpc.last_stats().penalty;
+  ASSERT_GE(grown, alm.initial_penalty * alm.penalty_factor * alm.penalty_factor)
+      << "the sphere must make the ALM grow rho twice";
+  const std::vector<Sphere> aside{{Eigen::Vector3d(2.0, 50.0, 5.0), Eigen::Vector3d::Zero(), 0.6}};
+  const ControlCommand second = nmpc.step(cruising(), 0.05, kTarget, aside);
+  ASSERT_EQ(second.status, SolverStatus::Converged);
+  EXPECT_DOUBLE_EQ(nmpc.last_stats().penalty, grown / alm.penalty_factor);
+  // A different number of spheres starts cold: the initial penalty.
+  nmpc.step(cruising(), 0.1, kTarget, ahead);
+  nmpc.step(cruising(), 0.15, kTarget, {});
+  EXPECT_EQ(nmpc.last_stats().penalty, alm.initial_penalty);
 }
 
 }  // namespace

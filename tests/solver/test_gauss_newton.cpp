@@ -162,6 +162,79 @@ TEST(GaussNewton, ReconvergesFromAPerturbedSolutionInAFewIterations) {
   }
 }
 
+/// The NMPC problem, recording every model the solver asks for: its curvature, the iterate
+/// and the solver's damping at that moment.
+struct ModelRecorder {
+  static constexpr int kNx = Problem::kNx;
+  static constexpr int kNu = Problem::kNu;
+  struct Call {
+    ModelCurvature curvature;
+    Eigen::VectorXd z;
+    double damping;
+  };
+  const Problem& problem;
+  const Solver& solver;
+  mutable std::vector<Call> calls;
+
+  int num_variables() const { return problem.num_variables(); }
+  int num_constraints() const { return problem.num_constraints(); }
+  int horizon() const { return problem.horizon(); }
+  ConstVectorRef lower_bounds() const { return problem.lower_bounds(); }
+  ConstVectorRef upper_bounds() const { return problem.upper_bounds(); }
+  double augmented_cost(ConstVectorRef z, ConstVectorRef y, double rho) const {
+    return problem.augmented_cost(z, y, rho);
+  }
+  double augmented_cost_gradient(ConstVectorRef z, ConstVectorRef y, double rho,
+                                 VectorRef g) const {
+    return problem.augmented_cost_gradient(z, y, rho, g);
+  }
+  void constraints(ConstVectorRef z, VectorRef c) const { problem.constraints(z, c); }
+  template <class Qp>
+  double gauss_newton_model(ConstVectorRef z, ConstVectorRef y, double rho, VectorRef grad,
+                            Qp& qp, ModelCurvature curvature) const {
+    calls.push_back({curvature, z, solver.damping()});
+    return problem.gauss_newton_model(z, y, rho, grad, qp, curvature);
+  }
+};
+static_assert(GaussNewtonProblem<ModelRecorder>);
+
+// Where Newton's damped model is not convex (the seed's weights from hover: the costates
+// are large at the first iterates), the same iterate is tried with Gauss-Newton's model at
+// the same damping before the damping grows; an accepted step returns to Newton's model.
+// The solves still converge to the projected-gradient tolerance.
+TEST(GaussNewton, ANonConvexNewtonModelIsRetriedWithGaussNewtonsAtTheSameDamping) {
+  std::mt19937 rng(17);
+  int fallbacks = 0;
+  for (int trial = 0; trial < 8; ++trial) {
+    Problem problem = make_problem(true, 0);
+    random_case(rng, problem);
+    Solver solver(kHorizon);
+    const ModelRecorder recorder{problem, solver, {}};
+    Eigen::VectorXd z = hover_plan(problem);
+    const Eigen::VectorXd y(0);
+    const PanocStats stats = solver.solve(recorder, y, 1.0, z, PanocLimits{1e-8, 500, 10.0});
+    ASSERT_EQ(stats.status, SolverStatus::Converged) << "trial " << trial;
+    EXPECT_LE(projected_gradient_residual(problem, z), 1e-8);
+    const auto& calls = recorder.calls;
+    ASSERT_FALSE(calls.empty());
+    EXPECT_EQ(calls.front().curvature, ModelCurvature::Newton);
+    for (std::size_t i = 1; i < calls.size(); ++i) {
+      if (calls[i].curvature != ModelCurvature::GaussNewton) continue;
+      ++fallbacks;
+      // Right after Newton's model at the same iterate, with no more damping.
+      EXPECT_EQ(calls[i - 1].curvature, ModelCurvature::Newton) << "trial " << trial;
+      EXPECT_EQ(calls[i - 1].z, calls[i].z) << "trial " << trial;
+      EXPECT_EQ(calls[i - 1].damping, calls[i].damping) << "trial " << trial;
+      // Then Newton's again: at a new iterate (accepted) or at this one with more damping.
+      if (i + 1 < calls.size()) {
+        EXPECT_EQ(calls[i + 1].curvature, ModelCurvature::Newton) << "trial " << trial;
+      }
+    }
+  }
+  EXPECT_GT(fallbacks, 0) << "no case met a non-convex Newton model";
+  RecordProperty("gauss_newton_fallbacks", fallbacks);
+}
+
 // With spheres on the way, the ALM around either inner solver finds the same constrained
 // plan (violation <= 1e-4 m^2, costs equal to 1e-4 relative) or Newton's is the better
 // local minimum.

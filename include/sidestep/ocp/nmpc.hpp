@@ -7,8 +7,9 @@
 // One step:
 //   1. x0, p* and the obstacles (each stage k sees c_j(t + k ts)) go into the problem;
 //   2. warm start: the previous inputs shifted by one stage (the last one repeated), and
-//      the ALM multipliers shifted the same way when the sphere set has the same size; on
-//      the first step (or after reset()) the inputs start at hover, clipped to the box;
+//      the ALM multipliers shifted the same way when the sphere set has the same size (and
+//      the penalty divided by the ALM's penalty_factor, down to its initial value); on the
+//      first step (or after reset()) the inputs start at hover, clipped to the box;
 //   3. the ALM solves within solver.time_limit and solver.max_iterations;
 //   4. u_0 of the plan is applied, unless the solve failed: non-finite values (or a state or
 //      target that is not finite), an infeasible problem, or a solve stopped by its budget
@@ -140,6 +141,14 @@ class Nmpc final : public Controller<Model> {
     if (!references_finite) return fallback(command, x, t, obstacles);
     if (warm_ && spheres == previous_spheres && spheres > 0) {
       problem_.shift_multipliers(solver_.multipliers());
+      // The penalty a hard step grew is given back one factor per step: the shifted
+      // multipliers carry what the constraints need, and a large rho makes every later
+      // Gauss-Newton model poor where a constraint may switch on (the dynamic-obstacle
+      // replay at N = 20 kept rho = 6.2e3 for its last 10 s and averaged 45.6 QPs per step;
+      // 29.3 with this alone, 19.9 with the Gauss-Newton retry of solver/gauss_newton.hpp
+      // too, bench/bench_nmpc.cpp).
+      const AlmParams& alm = solver_.params();
+      solver_.set_penalty(std::max(alm.initial_penalty, solver_.penalty() / alm.penalty_factor));
     } else if (spheres != previous_spheres) {
       solver_.reset();
     }

@@ -299,9 +299,11 @@ class NmpcProblem {
   /// curvature of c, -2 mu I, is dropped). Stage 0's state terms do not depend on z
   /// (X_0 = 0) and are left out. With the thrust-attitude Euler model the dynamics'
   /// curvature is added (add_dynamics_curvature), which makes the model Newton's.
+  /// ModelCurvature::GaussNewton leaves the dynamics' curvature out (a convex model).
   template <class Qp>
   double gauss_newton_model(ConstVectorRef z, ConstVectorRef y, double rho, VectorRef grad,
-                            Qp& qp) const {
+                            Qp& qp,
+                            ModelCurvature curvature = ModelCurvature::Newton) const {
     const double f = rollout_with_jacobians(z);
     const double psi = f + penalty<true>(y, rho);
     adjoint_sweep(z, grad);
@@ -313,7 +315,7 @@ class NmpcProblem {
       CrossMatrix cross = CrossMatrix::Zero();
       Eigen::Matrix<double, kNu, kNu> r = input_hessian();
       if (k > 0) q = gauss_newton_state_hessian(k, weights_.position, weights_.velocity, y, rho);
-      add_dynamics_curvature(k, u, q, cross, r);
+      if (curvature == ModelCurvature::Newton) add_dynamics_curvature(k, u, q, cross, r);
       // The model is quadratic in the deviations (X_k, u_k - u_k(z)); in (X_k, u_k) its
       // linear terms are the gradients minus the Hessian blocks times u_k(z).
       const State q_linear =

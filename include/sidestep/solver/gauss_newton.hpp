@@ -36,11 +36,22 @@
 // directions barely enter the cost and the undamped step overshoots far along them; lm is
 // adapted by the ratio of the actual to the predicted decrease (Nielsen 1999): a step is
 // taken when psi decreased by at least `acceptance` of the prediction, lm shrinks when the
-// prediction was good and grows (and the QP is solved again) when the step is rejected or
-// the damped model is not convex (then by 10 at once). lm is kept from one solve to the
-// next (the MPC's problems are alike), and a solve starts no lower than 0.3 times the lm at
-// which the previous solve's first QP was convex; reset() forgets both.
-// Every QP solve counts as an iteration of the budget.
+// prediction was good and grows (and the QP is solved again) when the step is rejected.
+// lm is kept from one solve to the next (the MPC's problems are alike), and a solve starts
+// no lower than 0.3 times the lm at which the previous solve's first Newton QP was convex;
+// reset() forgets both. Every QP solve counts as an iteration of the budget.
+//
+// When Newton's damped model is not convex, the same iterate is tried once with the
+// Gauss-Newton model (convex) at the same lm; only if that step is rejected too does lm
+// grow, by 10 at once, on Newton's model again. Why: the exact model is indefinite at many
+// a step's first iterates (a costate still large along the shifted plan), and the lm that
+// makes it convex (1..15 on the seed's replay) then has to fall by Nielsen's at most 3x per
+// step to the ~1e-6 that the nearly flat late-stage attitude directions need, which is
+// where the iterations went (about N/1.6 of them, so a solve grew as N^2). A Gauss-Newton
+// step at the small lm is usually accepted, and Newton's model takes over once the costates
+// are small. On the seed's static replay (bench/bench_nmpc.cpp, BM_Replay with 1 sphere)
+// the mean number of QPs per step fell from 6.6 / 12.5 / 24.6 to 3.0 / 6.2 / 8.0 at
+// N = 10 / 20 / 40, and the median step time at N = 20 from 0.40 to 0.28 ms.
 //
 // Stopping: ||u - P(u - grad psi)||_inf <= tolerance (the projected-gradient residual, the
 // KKT stationarity residual of the box-constrained problem), the iteration budget or the
@@ -100,13 +111,16 @@ inline void validate(const GaussNewtonParams& params) {
 }
 
 /// A problem Gauss-Newton can solve: an AlmProblem over stacked inputs (n = kNu N) that
-/// also writes its Gauss-Newton model at z into a BoxLqSolver (set_stage for every stage,
-/// set_terminal), returning psi and writing grad psi.
+/// also writes its quadratic model at z into a BoxLqSolver (set_stage for every stage,
+/// set_terminal), returning psi and writing grad psi. The model is Newton's or
+/// Gauss-Newton's as asked (a problem whose Newton model is its Gauss-Newton model may
+/// ignore the argument); the Gauss-Newton one must be convex.
 template <class P>
 concept GaussNewtonProblem =
     AlmProblem<P> && requires(const P& p, ConstVectorRef z, ConstVectorRef y, double rho,
-                              VectorRef grad, BoxLqSolver<P::kNx, P::kNu>& model) {
-      { p.gauss_newton_model(z, y, rho, grad, model) } -> std::convertible_to<double>;
+                              VectorRef grad, BoxLqSolver<P::kNx, P::kNu>& model,
+                              ModelCurvature curvature) {
+      { p.gauss_newton_model(z, y, rho, grad, model, curvature) } -> std::convertible_to<double>;
       { p.horizon() } -> std::convertible_to<int>;
     };
 
@@ -157,7 +171,7 @@ class GaussNewtonSolver {
     }
     z = z.cwiseMax(lower).cwiseMin(upper);
 
-    double psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_);
+    double psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::Newton);
     ++stats.gradient_evaluations;
     const State x0 = State::Zero();
     double growth = 2.0;  // Nielsen's nu: the factor of the next damping increase
@@ -165,6 +179,10 @@ class GaussNewtonSolver {
     // MPC's problems are alike, and each non-convex QP is a wasted factorisation.
     damping_ = std::max(damping_, start_damping_);
     bool convex_seen = false;
+    // The model in qp_ is Gauss-Newton's (tried after Newton's was not convex at this
+    // iterate); tried_gauss_newton: it was tried at this iterate already.
+    bool gauss_newton = false;
+    bool tried_gauss_newton = false;
     for (;;) {
       stats.cost = psi;
       if (!std::isfinite(psi) || !gradient_.allFinite()) return finish(SolverStatus::NotFinite);
@@ -180,7 +198,7 @@ class GaussNewtonSolver {
       qp_.warm_start(start_inputs);
       const BoxLqStats qp_stats = qp_.solve(x0);
       ++stats.iterations;
-      if (qp_stats.status != SolverStatus::NotFinite && !convex_seen) {
+      if (qp_stats.status != SolverStatus::NotFinite && !convex_seen && !gauss_newton) {
         convex_seen = true;
         start_damping_ = std::max(params_.min_damping, kStartFraction * damping_);
       }
@@ -192,6 +210,12 @@ class GaussNewtonSolver {
           return finish(SolverStatus::NotFinite);
         }
         ++stats.line_search_backtracks;
+        if (!gauss_newton && !tried_gauss_newton) {  // Gauss-Newton's model, the same lm
+          gauss_newton = tried_gauss_newton = true;
+          psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::GaussNewton);
+          ++stats.gradient_evaluations;
+          continue;
+        }
         damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
         continue;
       }
@@ -218,8 +242,17 @@ class GaussNewtonSolver {
       double ratio = (psi - psi_trial) / predicted;
       if (predicted <= rounding && psi_trial <= psi + rounding) ratio = 1.0;
       if (!(std::isfinite(psi_trial) && ratio > params_.acceptance)) {
-        // Rejected: more damping (a shorter, more gradient-like step), the same model.
         ++stats.line_search_backtracks;
+        if (gauss_newton) {
+          // Gauss-Newton's step failed as well: back to Newton's model, damped as it would
+          // have been had Gauss-Newton's not been tried.
+          gauss_newton = false;
+          psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::Newton);
+          ++stats.gradient_evaluations;
+          damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
+          continue;
+        }
+        // Rejected: more damping (a shorter, more gradient-like step), the same model.
         damping_ = std::min(damping_ * growth, params_.max_damping);
         growth *= 2.0;
         continue;
@@ -229,7 +262,8 @@ class GaussNewtonSolver {
       damping_ = std::max(damping_ * std::max(1.0 / 3.0, shrink), params_.min_damping);
       growth = 2.0;
       z = trial_;
-      psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_);
+      gauss_newton = tried_gauss_newton = false;
+      psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::Newton);
       ++stats.gradient_evaluations;
     }
   }

@@ -20,6 +20,11 @@ namespace sidestep {
 using VectorRef = Eigen::Ref<Eigen::VectorXd>;
 using ConstVectorRef = Eigen::Ref<const Eigen::VectorXd>;
 
+/// Which second derivatives a problem's quadratic model carries (GaussNewtonSolver): all of
+/// psi's (Newton's model, which may be indefinite), or only those of the least-squares terms
+/// and penalties (Gauss-Newton's, positive semidefinite).
+enum class ModelCurvature { Newton, GaussNewton };
+
 template <class P>
 concept AlmProblem = requires(const P& p, ConstVectorRef z, ConstVectorRef y, double rho,
                               VectorRef out) {
