@@ -195,6 +195,12 @@ struct ModelRecorder {
     calls.push_back({curvature, z, solver.damping()});
     return problem.gauss_newton_model(z, y, rho, grad, qp, curvature);
   }
+  template <class Qp>
+  void rewrite_model(ConstVectorRef z, ConstVectorRef y, double rho, Qp& qp,
+                     ModelCurvature curvature) const {
+    calls.push_back({curvature, z, solver.damping()});
+    problem.rewrite_model(z, y, rho, qp, curvature);
+  }
 };
 static_assert(GaussNewtonProblem<ModelRecorder>);
 

@@ -147,8 +147,7 @@ class Nmpc final : public Controller<Model> {
       // replay at N = 20 kept rho = 6.2e3 for its last 10 s and averaged 45.6 QPs per step;
       // 29.3 with this alone, 19.9 with the Gauss-Newton retry of solver/gauss_newton.hpp
       // too, bench/bench_nmpc.cpp).
-      const AlmParams& alm = solver_.params();
-      solver_.set_penalty(std::max(alm.initial_penalty, solver_.penalty() / alm.penalty_factor));
+      solver_.relax_penalty();
     } else if (spheres != previous_spheres) {
       solver_.reset();
     }

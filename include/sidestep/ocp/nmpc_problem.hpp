@@ -307,6 +307,16 @@ class NmpcProblem {
     const double f = rollout_with_jacobians(z);
     const double psi = f + penalty<true>(y, rho);
     adjoint_sweep(z, grad);
+    rewrite_model(z, y, rho, qp, curvature);
+    return psi;
+  }
+
+  /// Writes the model of the last gauss_newton_model call again, with `curvature`, from
+  /// the rollout, Jacobians and gradients that call stored: z, y and rho must be the same,
+  /// and no other evaluation (augmented_cost, ...) may have come in between.
+  template <class Qp>
+  void rewrite_model(ConstVectorRef z, ConstVectorRef y, double rho, Qp& qp,
+                     ModelCurvature curvature) const {
     using CrossMatrix = Eigen::Matrix<double, kNu, kNx>;
     for (int k = 0; k < horizon_; ++k) {
       const Input u = input(z, k);
@@ -327,7 +337,6 @@ class NmpcProblem {
     qp.set_terminal(gauss_newton_state_hessian(horizon_, weights_.terminal_position,
                                                weights_.terminal_velocity, y, rho),
                     state_gradients_[horizon_]);
-    return psi;
   }
 
   /// The input cost's gradient 2 r (u - u_ref).

@@ -241,6 +241,12 @@ class AlmSolver {
     penalty_ = std::min(penalty, params_.max_penalty);
   }
 
+  /// Gives back one penalty increase: rho <- max(initial_penalty, rho / penalty_factor).
+  /// An MPC calls it between solves, beside shifting the multipliers (Nmpc).
+  void relax_penalty() noexcept {
+    penalty_ = std::max(params_.initial_penalty, penalty_ / params_.penalty_factor);
+  }
+
   /// Solves from z (n, in/out); z returns in the box unless the status is NotFinite.
   /// If n or m exceed the setup sizes the workspaces are resized first (that solve
   /// allocates).

@@ -114,13 +114,15 @@ inline void validate(const GaussNewtonParams& params) {
 /// also writes its quadratic model at z into a BoxLqSolver (set_stage for every stage,
 /// set_terminal), returning psi and writing grad psi. The model is Newton's or
 /// Gauss-Newton's as asked (a problem whose Newton model is its Gauss-Newton model may
-/// ignore the argument); the Gauss-Newton one must be convex.
+/// ignore the argument); the Gauss-Newton one must be convex. rewrite_model writes the
+/// last such model again with the other curvature, at the same point, reusing its rollout.
 template <class P>
 concept GaussNewtonProblem =
     AlmProblem<P> && requires(const P& p, ConstVectorRef z, ConstVectorRef y, double rho,
                               VectorRef grad, BoxLqSolver<P::kNx, P::kNu>& model,
                               ModelCurvature curvature) {
       { p.gauss_newton_model(z, y, rho, grad, model, curvature) } -> std::convertible_to<double>;
+      p.rewrite_model(z, y, rho, model, curvature);
       { p.horizon() } -> std::convertible_to<int>;
     };
 
@@ -211,9 +213,9 @@ class GaussNewtonSolver {
         }
         ++stats.line_search_backtracks;
         if (!gauss_newton && !tried_gauss_newton) {  // Gauss-Newton's model, the same lm
+          // Nothing was evaluated since the model at z: psi and the gradient stand.
           gauss_newton = tried_gauss_newton = true;
-          psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::GaussNewton);
-          ++stats.gradient_evaluations;
+          problem.rewrite_model(z, y, rho, qp_, ModelCurvature::GaussNewton);
           continue;
         }
         damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
@@ -245,7 +247,8 @@ class GaussNewtonSolver {
         ++stats.line_search_backtracks;
         if (gauss_newton) {
           // Gauss-Newton's step failed as well: back to Newton's model, damped as it would
-          // have been had Gauss-Newton's not been tried.
+          // have been had Gauss-Newton's not been tried. The trial's cost evaluation
+          // replaced the problem's rollout, so the model at z is evaluated afresh.
           gauss_newton = false;
           psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::Newton);
           ++stats.gradient_evaluations;
