@@ -163,6 +163,51 @@ TEST(BoxLq, WarmStartFromTheSolutionConvergesWithoutANewtonStep) {
   EXPECT_EQ((stacked<6, 3>(other.inputs())), (stacked<6, 3>(solution)));
 }
 
+TEST(BoxLq, AnUnboundedSolveFactorisesEachStageOnceAndAWarmStartAtTheSolutionNone) {
+  const int horizon = 30;
+  BoxLqSolver<6, 3>::Problem p = double_integrator(horizon);
+  p.q_terminal = 10.0 * BoxLqSolver<6, 3>::StateMatrix::Identity();
+  BoxLqSolver<6, 3> solver(p);
+  BoxLqSolver<6, 3>::State x0;
+  x0 << 1.0, -2.0, 0.5, 0.3, 0.0, -0.4;
+  const BoxLqStats cold = solver.solve(x0, {});
+  ASSERT_EQ(cold.status, SolverStatus::Converged);
+  EXPECT_EQ(cold.factorisations, horizon);  // one sweep; a refinement step reuses it
+  BoxLqSolver<6, 3> other(p);
+  other.warm_start(solver.inputs());
+  const BoxLqStats warm = other.solve(x0, {});
+  EXPECT_EQ(warm.status, SolverStatus::Converged);
+  EXPECT_EQ(warm.factorisations, 0);
+}
+
+// min 1/2 u'Hu + r'u over [0, 1]^2 (one stage, no state cost), H = [1 0.9; 0.9 1],
+// r = (-0.5, -1.2), from u = (0, 0.5): the solution is (0, 1), both on bounds, with
+// multipliers g = Hu + r = (0.4, -0.2) of the right signs. At the start the gradient pushes
+// u_0 inwards (g_0 = -0.05), but the Newton step with both inputs free, towards the
+// unconstrained minimiser (-3.05, 3.95), pushes it straight out. Holding every component on
+// a bound at the start (the warm start's active set) factorises once; releasing u_0 by the
+// gradient's sign would factorise twice (the second time with u_0 held again).
+TEST(BoxLq, AWarmStartHoldsItsComponentsOnBoundsUntilAFaceMinimiserReleasesThem) {
+  BoxLqSolver<1, 2>::Problem p;
+  p.horizon = 1;
+  p.q.setZero();
+  p.q_terminal.setZero();
+  p.r << 1.0, 0.9, 0.9, 1.0;
+  p.u_min << 0.0, 0.0;
+  p.u_max << 1.0, 1.0;
+  BoxLqSolver<1, 2> solver(p);
+  BoxLqSolver<1, 2>::LinearCost linear;
+  linear.r << -0.5, -1.2;
+  const std::vector<Eigen::Vector2d> start{Eigen::Vector2d(0.0, 0.5)};
+  solver.warm_start(start);
+  const BoxLqStats stats = solver.solve(BoxLqSolver<1, 2>::State::Zero(), linear);
+  ASSERT_EQ(stats.status, SolverStatus::Converged);
+  EXPECT_EQ(solver.inputs().front(), Eigen::Vector2d(0.0, 1.0));
+  EXPECT_NEAR(solver.gradient().front()(0), 0.4, 1e-12);
+  EXPECT_NEAR(solver.gradient().front()(1), -0.2, 1e-12);
+  EXPECT_EQ(stats.factorisations, 1);
+}
+
 TEST(BoxLq, SingularInputWeightIsRegularisedAndSolvedExactly) {
   std::mt19937 rng(51);
   for (int trial = 0; trial < 10; ++trial) {

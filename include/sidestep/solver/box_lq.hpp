@@ -99,6 +99,9 @@ struct BoxLqParams {
 struct BoxLqStats {
   SolverStatus status = SolverStatus::MaxIterations;
   int iterations = 0;           ///< iterations (steps taken)
+  /// Stage factorisations of the Riccati recursion (the dominant cost: a step re-factorises
+  /// the stages from the last one whose free set changed back to stage 0).
+  int factorisations = 0;
   double kkt_residual = std::numeric_limits<double>::infinity();  ///< as in BoxLqParams
   double cost = std::numeric_limits<double>::quiet_NaN();         ///< objective at the result
 };
@@ -202,13 +205,20 @@ class BoxLqSolver {
       stats.status = SolverStatus::NotFinite;
       return stats;
     }
+    stage_factorisations_ = 0;
     for (auto& u : inputs_) u = project(u.allFinite() ? u : Input::Zero());
     rollout(x0);
     evaluate_gradient();
 
-    // The working set starts as the components on a bound with the gradient pushing
-    // outwards, so a warm start brings its active set with it.
-    hold_by_gradient();
+    // The working set starts as every component on a bound, so a warm start brings its
+    // active set with it; the first face minimiser releases those whose multipliers have the
+    // wrong sign (hold_by_gradient after a full step). Why not only those that the gradient
+    // pushes outwards: at a warm start that is not a face minimiser (a Gauss-Newton iterate)
+    // the gradient's sign is not the multiplier's, and the Newton step on the larger face
+    // pushed many of the released components straight out again, each a re-factorisation
+    // (take_step's redo). On the NMPC replays (bench/bench_nmpc.cpp) this cut the stage
+    // factorisations per step by 7% (static N = 20) to 30% (dynamic N = 40).
+    hold_on_bounds();
     // After a full Newton step the iterate is the minimiser of its face up to rounding. If
     // the residual is still above tolerance (tolerance 0, or a badly scaled problem) one
     // refinement step is allowed; a residual it cannot halve is the rounding floor.
@@ -237,6 +247,7 @@ class BoxLqSolver {
         break;
       }
       const Step step = take_step(x0);
+      stats.factorisations = stage_factorisations_;
       if (step == Step::NotFinite) {
         stats.status = SolverStatus::NotFinite;
         return stats;
@@ -492,6 +503,18 @@ class BoxLqSolver {
     }
   }
 
+  // The working set of every component on a bound (and the fixed inputs, u_min = u_max).
+  void hold_on_bounds() {
+    for (std::size_t k = 0; k < inputs_.size(); ++k) {
+      Mask mask = 0;
+      for (int i = 0; i < NU; ++i) {
+        const double u = inputs_[k](i);
+        if (!(u == problem_.u_min(i) || u == problem_.u_max(i))) mask |= Mask{1} << i;
+      }
+      free_mask_[k] = mask;
+    }
+  }
+
   // At a face minimiser the free gradient is zero (to rounding); the point is the optimum
   // if every held component has a multiplier of the right sign (gradient >= 0 at a lower
   // bound, <= 0 at an upper one).
@@ -631,6 +654,7 @@ class BoxLqSolver {
     }
     for (; k >= 0; --k) {
       const auto stage = static_cast<std::size_t>(k);
+      ++stage_factorisations_;
       if (!factorise_stage(stage)) {
         factor_valid_from_ = k + 1;
         return false;
@@ -805,6 +829,7 @@ class BoxLqSolver {
   std::vector<GainMatrix> gain_;              // K_k on the free set, nu x nx, N
   std::vector<Mask> factor_mask_;             // N
   int factor_valid_from_ = 0;
+  int stage_factorisations_ = 0;  // in this solve (BoxLqStats::factorisations)
 };
 
 // The double integrator's instance is compiled once, in src/solver/box_lq.cpp.
