@@ -212,13 +212,13 @@ class BoxLqSolver {
 
     // The working set starts as every component on a bound, so a warm start brings its
     // active set with it; the first face minimiser releases those whose multipliers have the
-    // wrong sign (hold_by_gradient after a full step). Why not only those that the gradient
+    // wrong sign (Hold::ByGradient after a full step). Why not only those that the gradient
     // pushes outwards: at a warm start that is not a face minimiser (a Gauss-Newton iterate)
     // the gradient's sign is not the multiplier's, and the Newton step on the larger face
     // pushed many of the released components straight out again, each a re-factorisation
     // (take_step's redo). On the NMPC replays (bench/bench_nmpc.cpp) this cut the stage
     // factorisations per step by 7% (static N = 20) to 30% (dynamic N = 40).
-    hold_on_bounds();
+    set_working_set(Hold::OnBound);
     // After a full Newton step the iterate is the minimiser of its face up to rounding. If
     // the residual is still above tolerance (tolerance 0, or a badly scaled problem) one
     // refinement step is allowed; a residual it cannot halve is the rounding floor.
@@ -259,7 +259,7 @@ class BoxLqSolver {
       // signed components), after an active-set step it keeps its components plus the one
       // just met.
       exact = step == Step::FullNewton && held_components_optimal();
-      if (step != Step::ToBound) hold_by_gradient();
+      if (step != Step::ToBound) set_working_set(Hold::ByGradient);
     }
     stats.cost = cost();
     return stats;
@@ -488,28 +488,23 @@ class BoxLqSolver {
     return residual;
   }
 
-  // The working set from the gradient: a component is held when it is on a bound and the
-  // gradient pushes it outwards (or is zero there); fixed inputs (u_min = u_max) always.
-  void hold_by_gradient() {
+  // Which components a working set holds on their bounds (fixed inputs, u_min = u_max,
+  // always).
+  enum class Hold {
+    OnBound,     // every component on a bound (a warm start's active set)
+    ByGradient,  // those on a bound that the gradient pushes outwards (or is zero there)
+  };
+
+  void set_working_set(Hold rule) {
     for (std::size_t k = 0; k < inputs_.size(); ++k) {
       Mask mask = 0;
       for (int i = 0; i < NU; ++i) {
         const double lo = problem_.u_min(i), hi = problem_.u_max(i);
         const double u = inputs_[k](i), g = gradient_[k](i);
-        const bool held = lo == hi || (u == lo && g >= 0.0) || (u == hi && g <= 0.0);
+        const bool held = rule == Hold::OnBound
+                              ? u == lo || u == hi
+                              : lo == hi || (u == lo && g >= 0.0) || (u == hi && g <= 0.0);
         if (!held) mask |= Mask{1} << i;
-      }
-      free_mask_[k] = mask;
-    }
-  }
-
-  // The working set of every component on a bound (and the fixed inputs, u_min = u_max).
-  void hold_on_bounds() {
-    for (std::size_t k = 0; k < inputs_.size(); ++k) {
-      Mask mask = 0;
-      for (int i = 0; i < NU; ++i) {
-        const double u = inputs_[k](i);
-        if (!(u == problem_.u_min(i) || u == problem_.u_max(i))) mask |= Mask{1} << i;
       }
       free_mask_[k] = mask;
     }
