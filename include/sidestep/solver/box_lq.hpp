@@ -152,6 +152,8 @@ class BoxLqSolver {
     inputs_.resize(n);
     states_.resize(n + 1);
     gradient_.resize(n);
+    input_gradient_.resize(n);
+    state_gradient_.resize(n);
     free_mask_.resize(n);
     step_.resize(n);
     trial_inputs_.resize(n);
@@ -463,17 +465,19 @@ class BoxLqSolver {
 
   // gradient_ = grad_u f at (inputs_, states_) by the adjoint (costate) recursion
   // lambda_N = Q_N x_N + q_N, lambda_k = Q_k x_k + q_k + A_k' lambda_{k+1},
-  // grad_{u_k} f = R u_k + r_k + B_k' lambda_{k+1}.
+  // grad_{u_k} f = R u_k + r_k + B_k' lambda_{k+1}. The stage parts (the terms without
+  // lambda) are kept for newton_step(), which runs at the same iterate.
   void evaluate_gradient() {
     const std::size_t n = inputs_.size();
     State costate = problem_.q_terminal.lazyProduct(states_[n]) + q_terminal_linear_;
+    terminal_gradient_ = costate;
     for (std::size_t k = n; k-- > 0;) {
-      gradient_[k] = r_[k] * inputs_[k] + s_[k].lazyProduct(states_[k]) + r_linear_[k] +
-                     b_[k].transpose_times(costate) +
-                     proximal_weight_ * (inputs_[k] - proximal_center_[k]);
-      const State previous = q_[k].lazyProduct(states_[k]) +
-                             s_[k].transpose().lazyProduct(inputs_[k]) + q_linear_[k] +
-                             a_[k].transpose_times(costate);
+      input_gradient_[k] = r_[k] * inputs_[k] + s_[k].lazyProduct(states_[k]) + r_linear_[k] +
+                           proximal_weight_ * (inputs_[k] - proximal_center_[k]);
+      state_gradient_[k] = q_[k].lazyProduct(states_[k]) +
+                           s_[k].transpose().lazyProduct(inputs_[k]) + q_linear_[k];
+      gradient_[k] = input_gradient_[k] + b_[k].transpose_times(costate);
+      const State previous = state_gradient_[k] + a_[k].transpose_times(costate);
       costate = previous;
     }
   }
@@ -747,20 +751,21 @@ class BoxLqSolver {
   // rounding errors scale with the step, and a second step refines a first (iterative
   // refinement). Backward: e = R u_k + r + B'p_{k+1} on F, feedforward -H_FF^{-1} e,
   // p_k = Q x_k + q + A'p_{k+1} + K'e. Forward: du_k = K dx_k + feedforward.
+  // The stage terms are evaluate_gradient()'s, at the same iterate (every move of the
+  // iterate is followed by evaluate_gradient()). Why p and not its difference from the
+  // costate, which would need only the gradient: the costate follows the open-loop A',
+  // p the closed loop, and on an unstable A over a long horizon the difference cancelled
+  // to a 0.6 error in the first gain (test_box_lq_lqr.cpp's DARE test).
   void newton_step() {
     const std::size_t n = inputs_.size();
-    State cost_to_go_linear = problem_.q_terminal.lazyProduct(states_[n]) + q_terminal_linear_;  // p_{k+1}
+    State cost_to_go_linear = terminal_gradient_;  // p_{k+1}
     for (std::size_t k = n; k-- > 0;) {
-      Input e = r_[k] * inputs_[k] + s_[k].lazyProduct(states_[k]) + r_linear_[k] +
-                b_[k].transpose_times(cost_to_go_linear) +
-                proximal_weight_ * (inputs_[k] - proximal_center_[k]);
+      Input e = input_gradient_[k] + b_[k].transpose_times(cost_to_go_linear);
       for (int i = 0; i < NU; ++i) {
         if (!is_free(free_mask_[k], i)) e(i) = 0.0;
       }
       feedforward_[k] = -hessian_inverse_[k] * e;
-      const State previous = q_[k].lazyProduct(states_[k]) +
-                             s_[k].transpose().lazyProduct(inputs_[k]) + q_linear_[k] +
-                             a_[k].transpose_times(cost_to_go_linear) +
+      const State previous = state_gradient_[k] + a_[k].transpose_times(cost_to_go_linear) +
                              gain_[k].transpose().lazyProduct(e);
       cost_to_go_linear = previous;
     }
@@ -809,6 +814,11 @@ class BoxLqSolver {
   std::vector<Input> inputs_;     // u_k, N
   std::vector<State> states_;     // x_k, N + 1
   std::vector<Input> gradient_;   // grad_{u_k} f, N
+  // Its stage parts at the iterate: R u_k + S x_k + r_k (+ the proximal term) and
+  // Q x_k + S'u_k + q_k (N each), and Q_N x_N + q_N.
+  std::vector<Input> input_gradient_;
+  std::vector<State> state_gradient_;
+  State terminal_gradient_ = State::Zero();
   std::vector<Mask> free_mask_;   // free components of the current face, N
 
   // Newton step and the two candidate iterates.
