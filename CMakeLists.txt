@@ -40,6 +40,35 @@ target_link_libraries(sidestep
   PUBLIC Eigen3::Eigen
   PRIVATE yaml-cpp nlohmann_json::nlohmann_json $<BUILD_INTERFACE:sidestep_warnings>)
 target_compile_features(sidestep PUBLIC cxx_std_20)
+
+# Compiled for the build machine's CPU: the Riccati products are 8 x 8 and vectorise 4-wide
+# with AVX2 and FMA (SSE2, the x86-64 baseline, is 2-wide): 1.3x on the NMPC replays
+# (bench/bench_nmpc). The binaries then run only on CPUs with the build machine's
+# instruction set; -DSIDESTEP_NATIVE=OFF makes portable ones (e.g. a wheel to distribute).
+# PUBLIC, because Eigen's fixed-size types change their alignment with AVX: everything that
+# links sidestep, the installed package's users included, must be compiled alike.
+# AVX-512 is left out: no faster on the replays than AVX2 (Zen 4 runs it 256 bits wide),
+# and GCC 12 reports -Wmaybe-uninitialized false positives inside Eigen's AVX-512 kernels.
+option(SIDESTEP_NATIVE "Compile for the build machine's CPU (-march=native)" ON)
+if(SIDESTEP_NATIVE)
+  include(CheckCXXCompilerFlag)
+  check_cxx_compiler_flag(-march=native SIDESTEP_HAVE_MARCH_NATIVE)
+  check_cxx_compiler_flag(-mno-avx512f SIDESTEP_HAVE_MNO_AVX512F)
+  if(SIDESTEP_HAVE_MARCH_NATIVE)
+    # -ffp-contract=off: no a * b + c fused by the compiler where it chooses (that choice
+    # depends on inlining, so the CLI and the Python module, compiled apart, differed in the
+    # 10th digit); Eigen's vectorised products still use FMA instructions explicitly.
+    target_compile_options(sidestep PUBLIC -march=native -ffp-contract=off
+      $<$<BOOL:${SIDESTEP_HAVE_MNO_AVX512F}>:-mno-avx512f>)
+    # GCC >= 12 also reports -Wmaybe-uninitialized false positives inside Eigen's AVX loads of
+    # fixed-size 3-vectors (the same family as the -Warray-bounds ones above).
+    if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_GREATER_EQUAL 12)
+      target_compile_options(sidestep_warnings INTERFACE -Wno-maybe-uninitialized)
+    endif()
+  else()
+    message(STATUS "sidestep: the compiler has no -march=native; building for its default CPU")
+  endif()
+endif()
 set_target_properties(sidestep PROPERTIES EXPORT_NAME sidestep)
 
 if(SIDESTEP_BUILD_APPS)

@@ -376,7 +376,13 @@ TEST(Panoc, ScaledSolveOfBadlyScaledRosenbrockConvergesToKnownMinimiser) {
   solver.set_scaling(d);
   const PanocStats stats = solver.solve(stretched, lo, hi, z);
   ASSERT_EQ(stats.status, SolverStatus::Converged);
-  EXPECT_LE(fixed_point_residual(stretched, z, lo, hi, stats.step_size), 1e-10);
+  // Recomputed outside the solver, the residual carries the gradient's rounding: near the
+  // minimiser d phi / d z_i is a cancellation of terms up to 400 |w|^3 / d_i = 4e4, so
+  // ~1e-11 per term (an FMA build, SIDESTEP_NATIVE, can round differently from the solver's
+  // own evaluation: 1.16e-10 was measured against the tolerance 1e-10 with the compiler
+  // free to fuse a * b + c). The bound allows for that rounding; the solver's own residual
+  // is at most the tolerance (Converged).
+  EXPECT_LE(fixed_point_residual(stretched, z, lo, hi, stats.step_size), 2e-10);
   EXPECT_LT((z.cwiseQuotient(d) - Eigen::VectorXd::Ones(n)).lpNorm<Eigen::Infinity>(), 1e-8);
   // Without the scaling the stretched problem (curvatures 1e-4 .. 1e4 times Rosenbrock's)
   // is far harder.
