@@ -108,7 +108,9 @@ def build_open(cases_path: Path, build_dir: Path) -> None:
         constants = {k: case.data[k] for k in ("N", "dt", "integrator", "model", "weights",
                                                "input_min", "input_max", "input_reference")}
         key = json.dumps({"settings": settings, "case": constants, "spheres": case.M,
-                          "open": OPEN_VERSION, "opengen": importlib.metadata.version("opengen")}, sort_keys=True)
+                          "open": OPEN_VERSION, "opengen": importlib.metadata.version("opengen"),
+                          "rustflags": os.environ.get("RUSTFLAGS", ""),
+                          "cflags": os.environ.get("CFLAGS", "")}, sort_keys=True)
         if name in seen:
             if seen[name] != key:
                 raise SystemExit(f"build-open: cases with {name} need different settings")
