@@ -42,8 +42,8 @@ target_link_libraries(sidestep
 target_compile_features(sidestep PUBLIC cxx_std_20)
 
 # Compiled for the build machine's CPU: the Riccati products are 8 x 8 and vectorise 4-wide
-# with AVX2 and FMA (SSE2, the x86-64 baseline, is 2-wide): 1.3x on the NMPC replays
-# (bench/bench_nmpc). The binaries then run only on CPUs with the build machine's
+# with AVX2 and FMA (SSE2, the x86-64 baseline, is 2-wide): 1.2x to 1.4x on the NMPC
+# replays (bench/bench_nmpc). The binaries then run only on CPUs with the build machine's
 # instruction set; -DSIDESTEP_NATIVE=OFF makes portable ones (e.g. a wheel to distribute).
 # PUBLIC, because Eigen's fixed-size types change their alignment with AVX: everything that
 # links sidestep, the installed package's users included, must be compiled alike.
