@@ -60,7 +60,6 @@
 // nothing and returns a status.
 
 #include <Eigen/Core>
-#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
@@ -80,6 +79,12 @@ namespace sidestep {
 /// every Riccati step has a positive definite input Hessian. The problem solved is then the
 /// regularised one; the optimal inputs move by O(1e-9) relative.
 inline constexpr double kBoxLqInputRegularisation = 1e-9;
+
+/// The smallest eigenvalue of a symmetric matrix, for the setup's checks. Out of line (in
+/// src/solver/box_lq.cpp) and for one dynamic size: GCC 12 takes ~6 s to instantiate Eigen's
+/// SelfAdjointEigenSolver for each fixed size, and every file that made a BoxLqSolver of a
+/// new size paid it twice (tests/solver/test_box_lq.cpp, four sizes: 122 s at -O0).
+double min_symmetric_eigenvalue(const Eigen::Ref<const Eigen::MatrixXd>& m);
 
 struct BoxLqParams {
   /// Stop when ||u - P(u - grad f(u))||_inf <= tolerance (the projected-gradient KKT
@@ -400,8 +405,7 @@ class BoxLqSolver {
     problem_.q = checked_weight(problem_.q, "Q");
     problem_.q_terminal = checked_weight(problem_.q_terminal, "Q_N");
     problem_.r = checked_weight(problem_.r, "R");
-    const double r_min = Eigen::SelfAdjointEigenSolver<InputWeight>(
-                             problem_.r, Eigen::EigenvaluesOnly).eigenvalues().minCoeff();
+    const double r_min = min_symmetric_eigenvalue(problem_.r);
     if (r_min < kBoxLqInputRegularisation) {
       problem_.r += kBoxLqInputRegularisation * InputWeight::Identity();
       regularised_ = true;
@@ -435,8 +439,7 @@ class BoxLqSolver {
       throw std::invalid_argument(std::string("box_lq: ") + name + " must be symmetric");
     }
     const Matrix symmetric = 0.5 * (w + w.transpose());
-    const double min_eig = Eigen::SelfAdjointEigenSolver<Matrix>(
-                               symmetric, Eigen::EigenvaluesOnly).eigenvalues().minCoeff();
+    const double min_eig = min_symmetric_eigenvalue(symmetric);
     if (min_eig < -1e-12 * scale) {
       throw std::invalid_argument(std::string("box_lq: ") + name +
                                   " must be positive semidefinite");
