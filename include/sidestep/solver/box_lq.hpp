@@ -157,8 +157,8 @@ class BoxLqSolver {
     inputs_.resize(n);
     states_.resize(n + 1);
     gradient_.resize(n);
-    input_gradient_.resize(n);
-    state_gradient_.resize(n);
+    input_stage_term_.resize(n);
+    state_stage_term_.resize(n);
     free_mask_.resize(n);
     step_.resize(n);
     trial_inputs_.resize(n);
@@ -346,17 +346,8 @@ class BoxLqSolver {
   /// proximal term), by simulating the step's own state response: no cancellation, unlike a
   /// difference of two objective values.
   double curvature(std::span<const Input> step) const noexcept {
-    double total = 0.0;
-    State state_step = State::Zero();
-    for (std::size_t k = 0; k < inputs_.size() && k < step.size(); ++k) {
-      const Input& s = step[k];
-      total += quadratic_form(q_[k], state_step) +
-               s.dot(r_[k] * s + 2.0 * s_[k].lazyProduct(state_step)) +
-               proximal_weight_ * s.squaredNorm();
-      const State next = a_[k].times(state_step) + b_[k].times(s);
-      state_step = next;
-    }
-    return total + quadratic_form(problem_.q_terminal, state_step);
+    return step_curvature(std::min(inputs_.size(), step.size()),
+                          [&](std::size_t k) -> const Input& { return step[k]; });
   }
 
 
@@ -473,14 +464,14 @@ class BoxLqSolver {
   void evaluate_gradient() {
     const std::size_t n = inputs_.size();
     State costate = problem_.q_terminal.lazyProduct(states_[n]) + q_terminal_linear_;
-    terminal_gradient_ = costate;
+    terminal_stage_term_ = costate;
     for (std::size_t k = n; k-- > 0;) {
-      input_gradient_[k] = r_[k] * inputs_[k] + s_[k].lazyProduct(states_[k]) + r_linear_[k] +
+      input_stage_term_[k] = r_[k] * inputs_[k] + s_[k].lazyProduct(states_[k]) + r_linear_[k] +
                            proximal_weight_ * (inputs_[k] - proximal_center_[k]);
-      state_gradient_[k] = q_[k].lazyProduct(states_[k]) +
+      state_stage_term_[k] = q_[k].lazyProduct(states_[k]) +
                            s_[k].transpose().lazyProduct(inputs_[k]) + q_linear_[k];
-      gradient_[k] = input_gradient_[k] + b_[k].transpose_times(costate);
-      const State previous = state_gradient_[k] + a_[k].transpose_times(costate);
+      gradient_[k] = input_stage_term_[k] + b_[k].transpose_times(costate);
+      const State previous = state_stage_term_[k] + a_[k].transpose_times(costate);
       costate = previous;
     }
   }
@@ -580,9 +571,7 @@ class BoxLqSolver {
   // f(u + s) - f(u).
   double trial_change(double alpha) {
     const std::size_t n = inputs_.size();
-    double slope = 0.0;      // g's
-    double curvature = 0.0;  // s'Hs
-    State state_step = State::Zero();
+    double slope = 0.0;  // g's
     for (std::size_t k = 0; k < n; ++k) {
       const Input& u = inputs_[k];
       trial_inputs_[k] = project(u + alpha * step_[k]);
@@ -590,16 +579,29 @@ class BoxLqSolver {
         double bound = 0.0;
         if (reaches_bound(k, i, alpha, bound)) trial_inputs_[k](i) = bound;
       }
-      const Input input_step = trial_inputs_[k] - u;
-      slope += gradient_[k].dot(input_step);
-      curvature += quadratic_form(q_[k], state_step) +
-                   input_step.dot(r_[k] * input_step + 2.0 * s_[k].lazyProduct(state_step)) +
-                   proximal_weight_ * input_step.squaredNorm();
-      const State next = a_[k].times(state_step) + b_[k].times(input_step);
+      slope += gradient_[k].dot(trial_inputs_[k] - u);
+    }
+    const double curvature =
+        step_curvature(n, [&](std::size_t k) -> Input { return trial_inputs_[k] - inputs_[k]; });
+    return slope + 0.5 * curvature;
+  }
+
+  // s'Hs for the input step s_k = input_step(k) of stages 0..stages-1 (zero after them), H
+  // the QP's Hessian in the inputs with the proximal term, from the step's own state
+  // response (curvature() and trial_change()).
+  template <class InputStep>
+  double step_curvature(std::size_t stages, const InputStep& input_step) const noexcept {
+    double total = 0.0;
+    State state_step = State::Zero();
+    for (std::size_t k = 0; k < stages; ++k) {
+      const Input s = input_step(k);
+      total += quadratic_form(q_[k], state_step) +
+               s.dot(r_[k] * s + 2.0 * s_[k].lazyProduct(state_step)) +
+               proximal_weight_ * s.squaredNorm();
+      const State next = a_[k].times(state_step) + b_[k].times(s);
       state_step = next;
     }
-    curvature += quadratic_form(problem_.q_terminal, state_step);
-    return slope + 0.5 * curvature;
+    return total + quadratic_form(problem_.q_terminal, state_step);
   }
 
   // One iteration: the Newton step on the current face, then the full step if it stays in
@@ -761,14 +763,14 @@ class BoxLqSolver {
   // to a 0.6 error in the first gain (test_box_lq_lqr.cpp's DARE test).
   void newton_step() {
     const std::size_t n = inputs_.size();
-    State cost_to_go_linear = terminal_gradient_;  // p_{k+1}
+    State cost_to_go_linear = terminal_stage_term_;  // p_{k+1}
     for (std::size_t k = n; k-- > 0;) {
-      Input e = input_gradient_[k] + b_[k].transpose_times(cost_to_go_linear);
+      Input e = input_stage_term_[k] + b_[k].transpose_times(cost_to_go_linear);
       for (int i = 0; i < NU; ++i) {
         if (!is_free(free_mask_[k], i)) e(i) = 0.0;
       }
       feedforward_[k] = -hessian_inverse_[k] * e;
-      const State previous = state_gradient_[k] + a_[k].transpose_times(cost_to_go_linear) +
+      const State previous = state_stage_term_[k] + a_[k].transpose_times(cost_to_go_linear) +
                              gain_[k].transpose().lazyProduct(e);
       cost_to_go_linear = previous;
     }
@@ -817,11 +819,11 @@ class BoxLqSolver {
   std::vector<Input> inputs_;     // u_k, N
   std::vector<State> states_;     // x_k, N + 1
   std::vector<Input> gradient_;   // grad_{u_k} f, N
-  // Its stage parts at the iterate: R u_k + S x_k + r_k (+ the proximal term) and
-  // Q x_k + S'u_k + q_k (N each), and Q_N x_N + q_N.
-  std::vector<Input> input_gradient_;
-  std::vector<State> state_gradient_;
-  State terminal_gradient_ = State::Zero();
+  // The gradient's stage terms at the iterate (the parts without the costate): R u_k + S x_k
+  // + r_k (+ the proximal term), Q x_k + S'u_k + q_k (N each), and Q_N x_N + q_N.
+  std::vector<Input> input_stage_term_;
+  std::vector<State> state_stage_term_;
+  State terminal_stage_term_ = State::Zero();
   std::vector<Mask> free_mask_;   // free components of the current face, N
 
   // Newton step and the two candidate iterates.
