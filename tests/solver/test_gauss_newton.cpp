@@ -307,8 +307,8 @@ TEST(GaussNewton, AlmPlansMatchTheAlmAroundPanocWithObstacles) {
     if (c.maxCoeff() > -1e-3) ++active_cases;
     // The problem is not convex (either side of a sphere), and which local minimum a local
     // method reaches depends on rounding: on trial 7 Newton's is not the worse with g++ and
-    // 0.2% higher with clang (scripts/test-sanitizers). So one worse local minimum is
-    // allowed, within the 1% of cost that issue 6 accepts against IPOPT, and no more.
+    // 0.2% higher with clang (scripts/test-sanitizers). So one trial may end in a worse local
+    // minimum, at most 1% above PANOC's cost.
     EXPECT_LE(a.cost, b.cost + 1e-2 * std::abs(b.cost)) << "trial " << trial;
     if (a.cost > b.cost + 1e-4 * std::abs(b.cost)) ++newton_worse;
     if (std::abs(a.cost - b.cost) <= 1e-4 * std::abs(b.cost)) ++same_plans;
