@@ -395,8 +395,8 @@ class BoxLqSolver {
     }
     problem_.q = checked_weight(problem_.q, "Q");
     problem_.q_terminal = checked_weight(problem_.q_terminal, "Q_N");
-    problem_.r = checked_weight(problem_.r, "R");
-    const double r_min = min_symmetric_eigenvalue(problem_.r);
+    double r_min = 0.0;
+    problem_.r = checked_weight(problem_.r, "R", &r_min);
     if (r_min < kBoxLqInputRegularisation) {
       problem_.r += kBoxLqInputRegularisation * InputWeight::Identity();
       regularised_ = true;
@@ -421,9 +421,11 @@ class BoxLqSolver {
     }
   }
 
-  // Symmetric (to rounding) and positive semidefinite; returns the symmetrised matrix.
+  // Symmetric (to rounding) and positive semidefinite; returns the symmetrised matrix, and its
+  // smallest eigenvalue in min_eigenvalue if given.
   template <class Matrix>
-  static Matrix checked_weight(const Matrix& w, const char* name) {
+  static Matrix checked_weight(const Matrix& w, const char* name,
+                               double* min_eigenvalue = nullptr) {
     if (!w.allFinite()) throw std::invalid_argument(std::string("box_lq: ") + name + " must be finite");
     const double scale = std::max(1.0, w.cwiseAbs().maxCoeff());
     if ((w - w.transpose()).cwiseAbs().maxCoeff() > 1e-12 * scale) {
@@ -431,6 +433,7 @@ class BoxLqSolver {
     }
     const Matrix symmetric = 0.5 * (w + w.transpose());
     const double min_eig = min_symmetric_eigenvalue(symmetric);
+    if (min_eigenvalue != nullptr) *min_eigenvalue = min_eig;
     if (min_eig < -1e-12 * scale) {
       throw std::invalid_argument(std::string("box_lq: ") + name +
                                   " must be positive semidefinite");
