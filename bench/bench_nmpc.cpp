@@ -21,6 +21,19 @@
 // 1 sphere", the seed's scenario exactly but for the horizon (also the seed's own N = 14),
 // and the seed's dynamic-obstacle scenario at N = 20 and 40.
 //
+// Not every replayed problem has a solution. In the N = 20, 16-sphere case, 10 consecutive
+// steps (steps 7-16, t = 0.35-0.80 s) have no plan that keeps stages 1..N out of every
+// shell: the recorded flight has drifted 0.18-0.88 m from the 1-sphere run's path that the
+// spheres were placed around, and the first added sphere (0.3 m into its shell on that
+// path) can no longer be avoided within the input box. IPOPT finds no plan with
+// max_i c_i below 0.050-0.125 m^2 at those steps (164 starts per step; a bound from that
+// sphere's reachable set agrees to 4 digits), and sidestep's plans there come within
+// 1e-4 m^2 of that least violation; the steps count as unconverged (max_iterations, then
+// fallbacks). To see it (bench/peers/run makes bench/.venv):
+//
+//   build/bench/peers/peer_cases record /tmp/n20s16.json --case field-16-n20
+//   bench/.venv/bin/python bench/peers/feasibility.py /tmp/n20s16.json --steps 5-18
+//
 //   build/bench_nmpc [--benchmark_filter=static-obstacle]
 //
 // The recording depends on the controller (it flew the run), so a solver change also

@@ -1,6 +1,6 @@
 // The sidestep side of the peer benchmark (bench/peers/run):
 //
-//   peer_cases record OUT.json [--smoke]
+//   peer_cases record OUT.json [--smoke | --case field-16-n20]
 //       flies sidestep's closed loop (sidestep::simulate) once per case and writes every
 //       case's OCP (model, N, ts, weights, bounds, spheres, safety margin, solver settings,
 //       as nmpc_params(scenario) gives them) and the recorded sequence of TRUE states and
@@ -20,7 +20,10 @@
 // The extra spheres are placed by bench/replay_spheres.hpp, as in bench/bench_nmpc.cpp: a
 // third of them reach 0.3 m into their keep-out shell, so that their constraints are active;
 // the rest stand 1 m clear, off to alternating sides.
-// --smoke records only the static case and only its first 10 steps.
+// --smoke records only the static case and only its first 10 steps. --case field-16-n20
+// records only bench_nmpc's BM_Replay/N:20/spheres:16 problems (the static case at N = 20
+// plus 15 spheres around its path), which are not one of the four: some of its steps have
+// no feasible plan (bench/peers/feasibility.py shows which).
 //
 // Exit codes: 0 done, 2 usage or bad input (message on stderr, nothing written).
 
@@ -154,11 +157,21 @@ void write_json(const std::string& path, const json& doc) {
   std::filesystem::rename(tmp, path);
 }
 
-int record(const std::string& out, bool smoke) {
+enum class Record { All, Smoke, Field16N20 };
+
+int record(const std::string& out, Record what) {
   const std::size_t all = static_cast<std::size_t>(-1);
+  const bool smoke = what == Record::Smoke;
   json cases = json::array();
   const Scenario stat20 = seed_scenario("static-obstacle.yaml", 20);
   const sidestep::RunResult stat20_run = sidestep::simulate(stat20);
+  if (what == Record::Field16N20) {
+    Scenario field16 = stat20;
+    add_spheres(field16, 16, positions(stat20_run));
+    cases.push_back(record_case("field-16-n20", field16, sidestep::simulate(field16), all));
+    write_json(out, json{{"cases", cases}});
+    return 0;
+  }
   cases.push_back(record_case("static-obstacle", stat20, stat20_run, smoke ? 10 : all));
   if (!smoke) {
     const Scenario dyn20 = seed_scenario("dynamic-obstacle.yaml", 20);
@@ -308,7 +321,7 @@ int replay(const std::string& cases_path, const std::string& out, int repeats) {
 
 int usage() {
   std::fprintf(stderr,
-               "usage: peer_cases record OUT.json [--smoke]\n"
+               "usage: peer_cases record OUT.json [--smoke | --case field-16-n20]\n"
                "       peer_cases replay CASES.json OUT.json [--repeats R]\n");
   return 2;
 }
@@ -319,8 +332,11 @@ int main(int argc, char** argv) {
   const std::vector<std::string> args(argv + 1, argv + argc);
   try {
     if (args.size() >= 2 && args[0] == "record") {
-      if (args.size() == 2) return record(args[1], false);
-      if (args.size() == 3 && args[2] == "--smoke") return record(args[1], true);
+      if (args.size() == 2) return record(args[1], Record::All);
+      if (args.size() == 3 && args[2] == "--smoke") return record(args[1], Record::Smoke);
+      if (args.size() == 4 && args[2] == "--case" && args[3] == "field-16-n20") {
+        return record(args[1], Record::Field16N20);
+      }
       return usage();
     }
     if (args.size() == 3 && args[0] == "replay") return replay(args[1], args[2], 1);
