@@ -8,7 +8,6 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
-#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
@@ -22,6 +21,7 @@
 #include "sidestep/model/double_integrator.hpp"
 #include "sidestep/model/thrust_attitude.hpp"
 #include "sidestep/sim/gnss_sensor.hpp"
+#include "sidestep/solver/linalg.hpp"  // min_symmetric_eigenvalue
 
 namespace sidestep {
 namespace {
@@ -111,10 +111,6 @@ GnssConfig gnss_config(double rate, double sigma) {
   return config;
 }
 
-double min_eigenvalue(const TaMatrix& p) {
-  return Eigen::SelfAdjointEigenSolver<TaMatrix>(p, Eigen::EigenvaluesOnly).eigenvalues().minCoeff();
-}
-
 TEST(Ekf, PredictAndUpdateMatchAHandComputedDoubleIntegratorStep) {
   // Euler, ts = 0.1; q = 0.5 m/s^2; P0 = diag(1, 1, 1, 4, 4, 4).
   const DiscreteModel<DoubleIntegrator> model(DoubleIntegrator{}, Integrator::Euler, 0.1);
@@ -191,7 +187,7 @@ TEST(Ekf, JosephUpdateEqualsTheStandardFormForTheOptimalGain) {
   EXPECT_LT((ekf.covariance() - p_standard).cwiseAbs().maxCoeff(), 1e-12);
   EXPECT_LT((ekf.state() - x_standard).cwiseAbs().maxCoeff(), 1e-12);
   EXPECT_EQ((ekf.covariance() - ekf.covariance().transpose()).cwiseAbs().maxCoeff(), 0.0);
-  EXPECT_GT(min_eigenvalue(ekf.covariance()), 0.0);
+  EXPECT_GT(min_symmetric_eigenvalue(ekf.covariance()), 0.0);
 }
 
 TEST(Ekf, CovarianceStaysSymmetricPositiveDefiniteUnderVeryPreciseFixes) {
@@ -211,7 +207,7 @@ TEST(Ekf, CovarianceStaysSymmetricPositiveDefiniteUnderVeryPreciseFixes) {
     ASSERT_TRUE(ekf.update_position(fix).accepted);
     const TaMatrix& p = ekf.covariance();
     ASSERT_EQ((p - p.transpose()).cwiseAbs().maxCoeff(), 0.0) << "step " << k;
-    ASSERT_GT(min_eigenvalue(p), 0.0) << "step " << k;
+    ASSERT_GT(min_symmetric_eigenvalue(p), 0.0) << "step " << k;
     ASSERT_LT(ekf.position_std().maxCoeff(), 1e-3) << "step " << k;
     ekf.predict(manoeuvre_input(k * kDt));
   }

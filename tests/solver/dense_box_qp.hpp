@@ -8,9 +8,11 @@
 // projected-gradient residual of 1e-13. Slow and simple on purpose: it shares nothing with
 // the Riccati solvers it checks.
 
-#include <Eigen/Dense>
+#include <Eigen/Core>
 #include <cmath>
 #include <limits>
+
+#include "sidestep/solver/linalg.hpp"  // max_symmetric_eigenvalue
 
 namespace sidestep::test {
 
@@ -33,8 +35,7 @@ inline double projected_gradient_residual(const DenseBoxQp& qp, const Eigen::Vec
 /// *residual_out (a caller asserts it is small before trusting the answer).
 inline Eigen::VectorXd solve_by_projected_gradient(const DenseBoxQp& qp, int max_iterations,
                                                    double* residual_out) {
-  const double lipschitz =
-      Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(qp.hessian).eigenvalues().maxCoeff();
+  const double lipschitz = max_symmetric_eigenvalue(qp.hessian);
   const double step = 1.0 / lipschitz;
   Eigen::VectorXd u = project(qp, Eigen::VectorXd::Zero(qp.linear.size()));
   Eigen::VectorXd y = u;

@@ -70,6 +70,7 @@
 #include <string>
 #include <vector>
 
+#include "sidestep/solver/linalg.hpp"  // min_symmetric_eigenvalue, for the setup's checks
 #include "sidestep/solver/stage_matrix.hpp"
 #include "sidestep/solver/status.hpp"
 
@@ -79,12 +80,6 @@ namespace sidestep {
 /// every Riccati step has a positive definite input Hessian. The problem solved is then the
 /// regularised one; the optimal inputs move by O(1e-9) relative.
 inline constexpr double kBoxLqInputRegularisation = 1e-9;
-
-/// The smallest eigenvalue of a symmetric matrix, for the setup's checks. Out of line (in
-/// src/solver/box_lq.cpp) and for one dynamic size: GCC 12 takes ~6 s to instantiate Eigen's
-/// SelfAdjointEigenSolver for each fixed size, and every file that made a BoxLqSolver of a
-/// new size paid it twice (tests/solver/test_box_lq.cpp, four sizes: 122 s at -O0).
-double min_symmetric_eigenvalue(const Eigen::Ref<const Eigen::MatrixXd>& m);
 
 struct BoxLqParams {
   /// Stop when ||u - P(u - grad f(u))||_inf <= tolerance (the projected-gradient KKT
