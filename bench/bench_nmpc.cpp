@@ -26,8 +26,9 @@
 // shell: the recorded flight has drifted 0.18-0.88 m from the 1-sphere run's path that the
 // spheres were placed around, and the first added sphere (0.3 m into its shell on that
 // path) can no longer be avoided within the input box. IPOPT finds no plan with
-// max_i c_i below 0.050-0.125 m^2 at those steps (164 starts per step; a bound from that
-// sphere's reachable set agrees to 4 digits), and sidestep's plans there come within
+// max_i c_i below 0.050-0.125 m^2 at those steps (82 starts per step, each solved with two
+// settings; the tool's 7 default starts find the same values; a bound from that sphere's
+// reachable set agrees to 4 digits), and sidestep's plans there come within
 // 1e-4 m^2 of that least violation; the steps count as unconverged (max_iterations, then
 // fallbacks). To see it (bench/peers/run makes bench/.venv):
 //
