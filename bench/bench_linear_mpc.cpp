@@ -6,7 +6,7 @@
 // times every step on its own and reports the median, p90, p99 and max over all steps
 // (counters *_us), and the mean Newton steps per solve.
 //
-//   build/bench_linear_mpc --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+//   build/bench/bench_linear_mpc --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 
 #include <benchmark/benchmark.h>
 

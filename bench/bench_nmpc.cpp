@@ -21,25 +21,26 @@
 // 1 sphere", the seed's scenario exactly but for the horizon (also the seed's own N = 14),
 // and the seed's dynamic-obstacle scenario at N = 20 and 40.
 //
-// Not every replayed problem has a solution. In the N = 20, 16-sphere case, 10 consecutive
-// steps (steps 7-16, t = 0.35-0.80 s) have no plan that keeps stages 1..N out of every
-// shell: the recorded flight has drifted 0.18-0.88 m from the 1-sphere run's path that the
-// spheres were placed around, and the first added sphere (0.3 m into its shell on that
-// path) can no longer be avoided within the input box. IPOPT finds no plan with
-// max_i c_i below 0.050-0.125 m^2 at those steps (82 starts per step, each solved with two
-// settings; the tool's 7 default starts find the same values; a bound from that sphere's
-// reachable set agrees to 4 digits), and sidestep's plans there come within
-// 1e-4 m^2 of that least violation; the steps count as unconverged (max_iterations, then
-// fallbacks). To see it (bench/peers/run makes bench/.venv):
-//
-//   build/bench/peers/peer_cases record /tmp/n20s16.json --case field-16-n20
-//   bench/.venv/bin/python bench/peers/feasibility.py /tmp/n20s16.json --steps 5-18
-//
-//   build/bench_nmpc [--benchmark_filter=static-obstacle]
+//   build/bench/bench_nmpc [--benchmark_filter=static-obstacle]
 //
 // The recording depends on the controller (it flew the run), so a solver change also
 // changes the replayed states a little; the summary line printed per case says whether
 // the recorded run reached the target without collision.
+//
+// Not every replayed problem has a solution. In the N = 20, 16-sphere case, 10 consecutive
+// steps (steps 7-16, t = 0.35-0.80 s) have no plan that IPOPT can find that keeps stages
+// 1..N out of every shell: its least max_i c_i there is 0.050-0.125 m^2 (from 82 starts per
+// step; bench/peers/feasibility.py's 7 default starts find the same values). The recorded
+// flight has drifted 0.18-0.88 m from the 1-sphere run's path that the spheres were placed
+// around, and the first added sphere (0.3 m into its shell on that path) can no longer be
+// avoided within the input box. sidestep's plans there come within 1e-4 m^2 of IPOPT's
+// least violation; the steps count as unconverged (max_iterations, then the controller's
+// fallbacks). To see it (bench/peers/run makes bench/.venv):
+//
+//   build/bench/peers/peer_cases record /tmp/n20s16.json --case field-16-n20
+//   build/bench/peers/peer_cases replay /tmp/n20s16.json /tmp/n20s16-sidestep.json
+//   bench/.venv/bin/python bench/peers/feasibility.py /tmp/n20s16.json --steps 5-18 \
+//       --sidestep /tmp/n20s16-sidestep.json
 
 #include <benchmark/benchmark.h>
 

@@ -2,7 +2,7 @@
 // thrust_attitude / Euler, over the horizon N and the number of spheres: the inner loop of
 // PANOC. Also the cost-only evaluation PANOC's line search calls.
 //
-//   build/bench_nmpc_problem [--benchmark_filter=Gradient]
+//   build/bench/bench_nmpc_problem [--benchmark_filter=Gradient]
 
 #include <benchmark/benchmark.h>
 

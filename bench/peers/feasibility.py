@@ -9,23 +9,30 @@ solves the feasibility problem
     s.t.  x_{j+1} = f_d(x_j, u_j) (ocp.euler_step),  u_min <= u_j <= u_max,
           c_i(u) <= s  for every obstacle constraint i (stages 1..N, every sphere),
 
-with IPOPT (CasADi, multiple shooting), from several starts: hover, the box's midpoint, a
-braking plan (tilted against the velocity) and random plans in the box (fixed seed). Each
-start is solved twice, with IPOPT's defaults and with a small barrier that stays near the
-start; the start itself also counts. Every result is scored again by ocp.constraints (the
-single-shooting rollout that scores every solver), and s* is the least max_i c_i found
-(m^2). IPOPT is a local method, so s* is an upper bound of the true minimum; s* above the
-case's constraint tolerance from every start is strong evidence that no plan exists, and
-s* <= the tolerance proves that one does.
+with IPOPT (CasADi, ocp.casadi_multiple_shooting's constraints) from several starts: hover,
+the box's midpoint, a braking plan (tilted against the velocity) and random plans in the
+box (fixed seed). Each start is solved twice: with IPOPT's defaults, whose barrier may carry
+the iterate far from the start, and from the start as a warm start with a small barrier
+(mu_init 1e-6), which stays near it. The start itself also counts. Every result is scored
+again by ocp.constraints (the single-shooting rollout that scores every solver), and s* is
+the least max_i c_i found (m^2). IPOPT is a local method, so s* is an upper bound of the
+true minimum: s* <= the case's constraint tolerance proves that a plan exists; s* above it
+from every start is strong evidence, not a proof, that none does.
 
     bench/.venv/bin/python bench/peers/feasibility.py CASES.json [--case NAME]
-        [--steps A-B] [--random R] [--out FILE.json]
+        [--steps A-B] [--random R] [--sidestep SIDESTEP.json] [--out FILE.json]
 
-CASES.json is what `peer_cases record` writes (bench/peers/run makes bench/.venv). E.g. the
-ten unconverged steps of bench_nmpc's BM_Replay/N:20/spheres:16:
+CASES.json is what `peer_cases record` writes; SIDESTEP.json, what `peer_cases replay`
+writes for it: with it, each row also shows the violation of sidestep's plan (ocp.violation).
+bench/peers/run makes bench/.venv. E.g. the unconverged steps of bench_nmpc's
+BM_Replay/N:20/spheres:16, from a build in build/:
 
-    peer_cases record /tmp/n20s16.json --case field-16-n20
-    bench/.venv/bin/python bench/peers/feasibility.py /tmp/n20s16.json --steps 5-18
+    build/bench/peers/peer_cases record /tmp/n20s16.json --case field-16-n20
+    build/bench/peers/peer_cases replay /tmp/n20s16.json /tmp/n20s16-sidestep.json
+    bench/.venv/bin/python bench/peers/feasibility.py /tmp/n20s16.json --steps 5-18 \\
+        --sidestep /tmp/n20s16-sidestep.json
+
+Exit: 0 done; 2 bad input (a message on stderr).
 """
 
 from __future__ import annotations
@@ -34,53 +41,41 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import ocp  # noqa: E402
-from ocp import NU, NX  # noqa: E402
+import ocp
+from ocp import NU
 
 
 def feasibility_solvers(case: ocp.Case):
-    """Two IPOPT solvers of the feasibility problem (default and local) and the bounds."""
+    """The two IPOPT solvers of the feasibility problem ("default", "local") and its bounds
+    (nlpsol keyword arguments). The variables are casadi_multiple_shooting's w and s."""
     import casadi as ca
 
-    u = ca.SX.sym("u", NU * case.N)
-    xs = ca.SX.sym("x", NX * case.N)
+    w, p, _cost, g, lbg, ubg = ocp.casadi_multiple_shooting(case)
     s = ca.SX.sym("s")
-    p = ca.SX.sym("p", case.num_parameters)
-    x0, _target, keep, centers = case.split_parameters(p)
-    defects, obstacles = [], []
-    x = x0
-    for k in range(case.N):
-        x_next = xs[NX * k:NX * k + NX]
-        defects.append(x_next - ocp.euler_step(case, x, u[NU * k:NU * k + NU], lib=ca,
-                                               vertcat=ca.vertcat))
-        for j in range(case.M):
-            obstacles.append(ocp.obstacle_constraint(keep[j], x_next[0:3], centers[k][j]) - s)
-        x = x_next
-    nlp = {"x": ca.vertcat(u, xs, s), "p": p, "f": s, "g": ca.vertcat(*defects, *obstacles)}
-    n_defects = NX * case.N
-    bounds = {
-        "lbx": np.concatenate([np.tile(case.u_min, case.N), np.full(NX * case.N, -np.inf),
-                               [-np.inf]]),
-        "ubx": np.concatenate([np.tile(case.u_max, case.N), np.full(NX * case.N, np.inf),
-                               [np.inf]]),
-        "lbg": np.concatenate([np.zeros(n_defects), np.full(len(obstacles), -np.inf)]),
-        "ubg": np.zeros(n_defects + len(obstacles)),
-    }
+    defects = ocp.NX * case.N
+    nlp = {"x": ca.vertcat(w, s), "p": p, "f": s,
+           "g": ca.vertcat(g[:defects], g[defects:] - s)}  # c_i - s <= 0
+    lbx, ubx = ocp.multiple_shooting_bounds(case)
+    bounds = {"lbx": np.append(lbx, -np.inf), "ubx": np.append(ubx, np.inf),
+              "lbg": lbg, "ubg": ubg}
     opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
             "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": 3000}
     local = dict(opts, **{"ipopt.mu_init": 1e-6, "ipopt.warm_start_init_point": "yes",
-                          "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8,
-                          "ipopt.slack_bound_push": 1e-8, "ipopt.slack_bound_frac": 1e-8})
+                          "ipopt.warm_start_bound_push": 1e-8,
+                          "ipopt.warm_start_bound_frac": 1e-8,
+                          "ipopt.warm_start_slack_bound_push": 1e-8,
+                          "ipopt.warm_start_slack_bound_frac": 1e-8})
     solvers = {"default": ca.nlpsol("feasibility", "ipopt", nlp, opts),
                "local": ca.nlpsol("feasibility_local", "ipopt", nlp, local)}
     return solvers, bounds
 
 
 def starts(case: ocp.Case, step: int, random_plans: int) -> dict[str, np.ndarray]:
+    """The starting plans (3 N stacked inputs) by name: hover, midpoint, braking, random<i>."""
     lo, hi = case.u_min, case.u_max
     out = {"hover": case.hover(), "midpoint": np.tile(0.5 * (lo + hi), case.N)}
     vx, vy, vz = case.states[step][3:6]  # braking: a_x ~ theta T, a_y ~ -phi T
@@ -95,7 +90,7 @@ def starts(case: ocp.Case, step: int, random_plans: int) -> dict[str, np.ndarray
 
 
 def least_violation(case: ocp.Case, step: int, solvers, bounds, random_plans: int) -> dict:
-    """s* (m^2), the start and setting that found it, and the plan."""
+    """{"s": s* (m^2), "start": the start (and IPOPT setting) that found it, "u": its plan}."""
     lo_u, hi_u = bounds["lbx"][:NU * case.N], bounds["ubx"][:NU * case.N]
     best = {"s": np.inf, "start": "", "u": None}
     for name, start in starts(case, step, random_plans).items():
@@ -109,53 +104,91 @@ def least_violation(case: ocp.Case, step: int, solvers, bounds, random_plans: in
             solution = solver(x0=w0, p=case.parameters(step), **bounds)
             u = np.clip(np.array(solution["x"]).reshape(-1)[:NU * case.N], lo_u, hi_u)
             s = float(ocp.constraints(case, step, u).max())  # scored by the shared rollout
-            if s < best["s"]:
+            if s < best["s"]:  # False for NaN
                 best = {"s": s, "start": f"{name}/{setting}", "u": u}
     return best
+
+
+def fail(message: str) -> NoReturn:
+    """Bad input: a message and exit 2, as peer_cases."""
+    print(f"feasibility.py: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def load_case(path: str, name: str | None) -> ocp.Case:
+    try:
+        cases = json.loads(Path(path).read_text())["cases"]
+        if not cases:
+            fail(f"{path}: no cases")
+        data = next((c for c in cases if name in (None, c.get("name"))), None)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        fail(f"{path}: not a peer_cases file ({type(e).__name__}: {e})")
+    if data is None:
+        fail(f"{path}: no case named {name}")
+    try:
+        return ocp.Case(data)
+    except (ValueError, KeyError, TypeError) as e:
+        fail(f"{path}: case {data.get('name')}: {type(e).__name__}: {e}")
+
+
+def sidestep_violations(path: str, case: ocp.Case) -> list[float]:
+    """ocp.violation of each step's plan in a `peer_cases replay` file, for `case`."""
+    try:
+        replays = json.loads(Path(path).read_text())["cases"]
+        replay = next((r for r in replays if r.get("name") == case.name), None)
+        if replay is None:
+            fail(f"{path}: no replay of case {case.name}")
+        plans = [np.asarray(u, dtype=float) for u in replay["inputs"]]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        fail(f"{path}: not a peer_cases replay file ({type(e).__name__}: {e})")
+    if len(plans) != case.steps or any(u.shape != (NU * case.N,) for u in plans):
+        fail(f"{path}: its plans do not match case {case.name} ({case.steps} steps, N = {case.N})")
+    return [ocp.violation(case, k, u) for k, u in enumerate(plans)]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("cases", help="cases.json from peer_cases record")
     parser.add_argument("--case", help="the case's name (default: the first)")
-    parser.add_argument("--steps", default="0-9", help="replay steps A-B (inclusive)")
+    parser.add_argument("--steps", help="replay steps A-B (inclusive), or K (default: the first 10)")
     parser.add_argument("--random", type=int, default=4, help="random starts per step")
+    parser.add_argument("--sidestep", help="peer_cases replay output: show its plans' violation")
     parser.add_argument("--out", help="also write the results (and plans) as JSON here")
     args = parser.parse_args()
 
-    def fail(message: str) -> None:  # bad input: a message and exit 2, as peer_cases
-        print(f"feasibility.py: {message}", file=sys.stderr)
-        sys.exit(2)
-
+    case = load_case(args.cases, args.case)
+    if case.M == 0:
+        fail(f"case {case.name} has no spheres: every plan is feasible")
+    if args.steps is None:
+        args.steps = f"0-{min(9, case.steps - 1)}"
     try:
-        cases = json.loads(Path(args.cases).read_text())["cases"]
-        data = next((c for c in cases if args.case in (None, c.get("name"))), None)
-        if data is None:
-            fail(f"{args.cases}: no case named {args.case}")
-        case = ocp.Case(data)
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
-        fail(f"{args.cases}: not a peer_cases file ({type(e).__name__}: {e})")
-    try:
-        first, last = (int(v) for v in args.steps.split("-"))
+        first, _, last = args.steps.partition("-")
+        first, last = int(first), int(last or first)
     except ValueError:
-        fail(f"--steps must be A-B (got {args.steps})")
+        fail(f"--steps must be A-B or K (got {args.steps})")
     if not 0 <= first <= last < case.steps:
-        fail(f"--steps {args.steps} outside the case's steps 0-{case.steps - 1}")
+        fail(f"--steps {args.steps}: need 0 <= A <= B <= {case.steps - 1}")
     if args.random < 0:
         fail(f"--random must be >= 0 (got {args.random})")
+    if args.out and not Path(args.out).resolve().parent.is_dir():
+        fail(f"--out {args.out}: no such folder")
+    sidestep = sidestep_violations(args.sidestep, case) if args.sidestep else None
 
     solvers, bounds = feasibility_solvers(case)
     tolerance = case.constraint_tolerance
     print(f"{case.name}: N = {case.N}, {case.M} spheres; feasible means s* <= {tolerance:g} m^2")
-    print(f"{'step':>4} {'t (s)':>6} {'s* (m^2)':>10} {'feasible':>8}  found from")
+    print(f"{'step':>4} {'t (s)':>6} {'s* (m^2)':>10} {'feasible':>8}"
+          + (f" {'sidestep':>10}" if sidestep else "") + "  found from")
     results = []
     for step in range(first, last + 1):
         best = least_violation(case, step, solvers, bounds, args.random)
         feasible = best["s"] <= tolerance
-        print(f"{step:>4} {case.times[step]:>6.2f} {best['s']:>10.4f} {'yes' if feasible else 'NO':>8}"
-              f"  {best['start']}", flush=True)
+        own = f" {sidestep[step]:>10.4f}" if sidestep else ""
+        print(f"{step:>4} {case.times[step]:>6.2f} {best['s']:>10.4f} "
+              f"{'yes' if feasible else 'NO':>8}{own}  {best['start']}", flush=True)
         results.append({"step": step, "t": float(case.times[step]), "least_violation": best["s"],
                         "feasible": bool(feasible), "found_from": best["start"],
+                        "sidestep_violation": sidestep[step] if sidestep else None,
                         "inputs": best["u"].tolist()})
     if args.out:
         Path(args.out).write_text(json.dumps({"case": case.name, "tolerance": tolerance,

@@ -257,3 +257,10 @@ def casadi_multiple_shooting(case: Case):
     lbg = np.concatenate([np.zeros(nd), np.full(no, -np.inf)])
     ubg = np.zeros(nd + no)
     return ca.vertcat(u, xs), p, f, g, lbg, ubg
+
+
+def multiple_shooting_bounds(case: Case) -> tuple[np.ndarray, np.ndarray]:
+    """(lbx, ubx) of casadi_multiple_shooting's w: the input box on u, the states free."""
+    lbx = np.concatenate([np.tile(case.u_min, case.N), np.full(NX * case.N, -np.inf)])
+    ubx = np.concatenate([np.tile(case.u_max, case.N), np.full(NX * case.N, np.inf)])
+    return lbx, ubx

@@ -157,6 +157,8 @@ void write_json(const std::string& path, const json& doc) {
   std::filesystem::rename(tmp, path);
 }
 
+/// What record() writes: the four cases, the smoke run's 10 static steps, or the one
+/// field-16-n20 case.
 enum class Record { All, Smoke, Field16N20 };
 
 int record(const std::string& out, Record what) {

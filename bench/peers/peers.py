@@ -296,8 +296,7 @@ def run_ipopt(case: ocp.Case, steps: int, form: str, warm_duals: bool) -> dict:
         ubx = np.tile(case.u_max, case.N)
     else:
         w, p, f, g, lbg, ubg = ocp.casadi_multiple_shooting(case)
-        lbx = np.concatenate([np.tile(case.u_min, case.N), np.full(ocp.NX * case.N, -np.inf)])
-        ubx = np.concatenate([np.tile(case.u_max, case.N), np.full(ocp.NX * case.N, np.inf)])
+        lbx, ubx = ocp.multiple_shooting_bounds(case)
     solver = ca.nlpsol("ipopt", "ipopt", {"x": w, "p": p, "f": f, "g": g},
                        ipopt_options(case, warm_duals))
     u = case.hover()

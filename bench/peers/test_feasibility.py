@@ -1,7 +1,12 @@
 """Tests of feasibility.py against answers known without it. Run from bench/peers:
 bench/.venv/bin/python -m unittest test_feasibility (bench/peers/run --smoke runs it)."""
 
+import json
+import subprocess
+import sys
+import tempfile
 import unittest
+from pathlib import Path
 
 import numpy as np
 
@@ -9,54 +14,107 @@ import feasibility
 import ocp
 from test_ocp import make_case
 
-TS = 0.05
+HERE = Path(__file__).resolve().parent
 
 
-def case_with_sphere(center, radius, N=5):
-    case = make_case(N=N, spheres=[{"center": list(center), "velocity": [0.0, 0.0, 0.0],
+def case_with_sphere(center, radius, N=5, velocity=(0.0, 0.0, 0.0)):
+    return make_case(N=N, spheres=[{"center": list(center), "velocity": list(velocity),
                                     "radius": radius}])
-    return case
 
 
-def least_violation(case, step=0, random_plans=1):
+def least_violation(case, step=0, random_plans=2):
     solvers, bounds = feasibility.feasibility_solvers(case)
     return feasibility.least_violation(case, step, solvers, bounds, random_plans)
 
 
 class LeastViolation(unittest.TestCase):
-    def test_a_shell_around_the_first_predicted_position_cannot_be_left(self):
-        # p_1 = p_0 + ts v_0 does not depend on the inputs. With the sphere centred there,
-        # c_1 = (r + r_s)^2 for every plan, and no stage can be deeper than the centre, so the
-        # least violation is exactly (r + r_s)^2 = 1.5^2.
-        case = case_with_sphere([0.0, 0.0, 0.0], 1.0)
-        x0 = case.states[0]
-        case.centers0[0] = x0[0:3] + TS * x0[3:6]
+    def test_a_sphere_rising_under_the_drone_is_best_escaped_at_full_thrust(self):
+        # Level, at rest, the attitude references fixed at 0 (u_min = u_max): the thrust only
+        # lifts, and every z_k grows with every thrust, so full thrust at every stage
+        # maximises every stage's height at once. The sphere rises faster (5 m/s) than the
+        # drone can climb, so no plan clears it, and the least violation is the full-thrust
+        # plan's. None of the starts is that plan (hover, the midpoint and the braking plan
+        # have less thrust, random plans are below the maximum), so IPOPT must find it.
+        case = case_with_sphere([0.0, -2.0, -2.0], 1.0, N=10, velocity=(0.0, 0.0, 5.0))
+        case.states[0] = [0.0, -2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        case.u_min[1:] = 0.0
+        case.u_max[1:] = 0.0
+        full_thrust = np.tile(case.u_max, case.N)
+        expected = float(ocp.constraints(case, 0, full_thrust).max())
+        self.assertGreater(expected, 0.1)  # infeasible: the test is about the optimum
+        for name, start in feasibility.starts(case, 0, 2).items():
+            self.assertGreater(float(ocp.constraints(case, 0, start).max()), expected + 1e-3,
+                               name)
         best = least_violation(case)
-        self.assertAlmostEqual(best["s"], 1.5 ** 2, delta=1e-9)
-        # The returned plan is in the box and scores what is reported.
+        self.assertAlmostEqual(best["s"], expected, delta=1e-7)
+        self.assertIn("/", best["start"])  # found by a solve, not a start
+        # u_{N-1} moves no position (explicit Euler), so only the first N - 1 thrusts count.
+        np.testing.assert_allclose(best["u"][0:3 * (case.N - 1):3], case.u_max[0], atol=1e-5)
+
+    def test_a_shell_no_start_clears_is_cleared_by_a_solve(self):
+        # The drone flies level at 1 m/s along +y towards a sphere 1.85 m ahead (keep-out
+        # radius 1.5 m; N = 20, 1 s). Every start flies into the shell (the braking plan least,
+        # by 0.22 m^2); braking and climbing together clear it (s* = -0.09 m^2 when written).
+        case = case_with_sphere([0.0, 0.0, 0.0], 1.0, N=20)
+        case.states[0] = [0.0, -2.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+        case.centers0[0] = [0.0, -2.0 + 1.85, 1.0]
+        for name, start in feasibility.starts(case, 0, 2).items():
+            self.assertGreater(float(ocp.constraints(case, 0, start).max()), 0.2, name)
+        best = least_violation(case)
+        self.assertLess(best["s"], -0.05)
         u = np.asarray(best["u"])
         self.assertTrue(np.all(u >= np.tile(case.u_min, case.N) - 1e-12))
         self.assertTrue(np.all(u <= np.tile(case.u_max, case.N) + 1e-12))
         self.assertAlmostEqual(float(ocp.constraints(case, 0, u).max()), best["s"], delta=1e-12)
 
-    def test_a_distant_sphere_leaves_a_negative_violation_no_worse_than_any_start(self):
-        case = case_with_sphere([0.0, 8.0, 1.0], 1.0)
-        best = least_violation(case)
-        hover = float(ocp.constraints(case, 0, case.hover()).max())
-        self.assertLess(best["s"], 0.0)
-        self.assertLessEqual(best["s"], hover)
+    def test_a_shell_around_the_first_predicted_position_is_its_keep_out_radius_squared(self):
+        # p_1 = p_0 + ts v_0 does not depend on the inputs: with the sphere centred there,
+        # c_1 = (r + r_s)^2 for every plan and no stage is deeper.
+        case = case_with_sphere([0.0, 0.0, 0.0], 1.0)
+        x0 = case.states[0]
+        case.centers0[0] = x0[0:3] + case.ts * x0[3:6]
+        self.assertAlmostEqual(least_violation(case)["s"], 1.5 ** 2, delta=1e-9)
 
-    def test_a_shell_the_drone_can_steer_out_of_is_found_feasible(self):
-        # The shell reaches 2 cm past the last stage of the hover plan (1 s, N = 20), whose
-        # path runs towards the sphere (+y): climbing 0.25 m in that second clears it (full
-        # thrust gives ~1 m), so the least violation must be <= 0.
-        case = case_with_sphere([0.0, 0.0, 0.0], 1.0, N=20)
-        case.states[0] = [0.0, -2.0, 1.0, 0.0, 0.5, 0.0, 0.0, 0.0]  # level, 0.5 m/s along +y
-        hover_path = ocp.rollout(case, case.states[0], case.hover())
-        case.centers0[0] = hover_path[-1, 0:3] + np.array([0.0, 1.48, 0.0])
-        self.assertGreater(float(ocp.constraints(case, 0, case.hover()).max()), 0.0)
-        best = least_violation(case)
-        self.assertLessEqual(best["s"], 0.0)
+
+class CommandLine(unittest.TestCase):
+    def run_tool(self, *args):
+        return subprocess.run([sys.executable, str(HERE / "feasibility.py"), *args],
+                              capture_output=True, text=True, check=False)
+
+    def test_bad_input_exits_2_with_a_message(self):
+        with tempfile.TemporaryDirectory() as tmp:
+            cases = Path(tmp) / "cases.json"
+            cases.write_text(json.dumps({"cases": [make_case().data]}))
+            not_json = Path(tmp) / "bad.json"
+            not_json.write_text("{")
+            no_spheres = Path(tmp) / "empty.json"
+            no_spheres.write_text(json.dumps({"cases": [make_case(spheres=[]).data]}))
+            for args, message in [
+                ([str(Path(tmp) / "missing.json")], "not a peer_cases file"),
+                ([str(not_json)], "not a peer_cases file"),
+                ([str(cases), "--case", "nope"], "no case named nope"),
+                ([str(cases), "--steps", "1-0"], "need 0 <= A <= B"),
+                ([str(cases), "--steps", "x"], "must be A-B or K"),
+                ([str(cases), "--steps", "0-5"], "need 0 <= A <= B"),
+                ([str(cases), "--random", "-1"], "--random must be >= 0"),
+                ([str(cases), "--out", str(Path(tmp) / "no" / "such.json")], "no such folder"),
+                ([str(no_spheres)], "has no spheres"),
+            ]:
+                result = self.run_tool(*args)
+                self.assertEqual(result.returncode, 2, (args, result.stderr))
+                self.assertIn(message, result.stderr, args)
+
+    def test_one_step_prints_its_row_and_writes_the_results(self):
+        with tempfile.TemporaryDirectory() as tmp:
+            cases = Path(tmp) / "cases.json"
+            cases.write_text(json.dumps({"cases": [make_case().data]}))
+            out = Path(tmp) / "out.json"
+            result = self.run_tool(str(cases), "--steps", "1", "--random", "0", "--out", str(out))
+            self.assertEqual(result.returncode, 0, result.stderr)
+            self.assertIn("   1   0.05", result.stdout)
+            steps = json.loads(out.read_text())["steps"]
+            self.assertEqual([s["step"] for s in steps], [1])
+            self.assertEqual(len(steps[0]["inputs"]), 3 * 5)
 
 
 if __name__ == "__main__":
