@@ -7,6 +7,8 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <cmath>
+#include <limits>
+#include <numbers>
 
 namespace sidestep {
 namespace {
@@ -25,7 +27,7 @@ TEST(Linalg, EigenvalueBoundsOfTheSecondDifferenceMatrix) {
   const int n = 11;
   Eigen::MatrixXd m = 2.0 * Eigen::MatrixXd::Identity(n, n);
   for (int i = 0; i + 1 < n; ++i) m(i, i + 1) = m(i + 1, i) = -1.0;
-  const double pi = std::acos(-1.0);
+  const double pi = std::numbers::pi;
   EXPECT_NEAR(min_symmetric_eigenvalue(m), 2.0 - 2.0 * std::cos(pi / (n + 1)), 1e-13);
   EXPECT_NEAR(max_symmetric_eigenvalue(m), 2.0 - 2.0 * std::cos(n * pi / (n + 1)), 1e-13);
 }
@@ -36,6 +38,14 @@ TEST(Linalg, OnlyTheLowerTriangleIsRead) {
   m << 3.0, 1e6, 1.0, 3.0;  // the lower triangle is [3 1; 1 3]: eigenvalues 2 and 4
   EXPECT_NEAR(min_symmetric_eigenvalue(m), 2.0, 1e-14);
   EXPECT_NEAR(max_symmetric_eigenvalue(m), 4.0, 1e-14);
+}
+
+TEST(Linalg, NoEigenvaluesGiveNaN) {
+  EXPECT_TRUE(std::isnan(min_symmetric_eigenvalue(Eigen::MatrixXd(0, 0))));
+  EXPECT_TRUE(std::isnan(max_symmetric_eigenvalue(Eigen::MatrixXd::Zero(2, 3))));
+  Eigen::Matrix2d nan = Eigen::Matrix2d::Identity();
+  nan(1, 0) = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_TRUE(std::isnan(min_symmetric_eigenvalue(nan)));
 }
 
 }  // namespace

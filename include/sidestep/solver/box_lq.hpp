@@ -429,7 +429,7 @@ class BoxLqSolver {
     const Matrix symmetric = 0.5 * (w + w.transpose());
     const double min_eig = min_symmetric_eigenvalue(symmetric);
     if (min_eigenvalue != nullptr) *min_eigenvalue = min_eig;
-    if (min_eig < -1e-12 * scale) {
+    if (!(min_eig >= -1e-12 * scale)) {  // NaN too: the eigenvalues could not be computed
       throw std::invalid_argument(std::string("box_lq: ") + name +
                                   " must be positive semidefinite");
     }

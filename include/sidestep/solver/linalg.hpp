@@ -11,10 +11,12 @@
 
 namespace sidestep {
 
-/// The smallest eigenvalue of a symmetric matrix (its lower triangle is read).
+/// The smallest eigenvalue of a symmetric matrix (its lower triangle is read). NaN when m is
+/// empty or not square, or when the eigenvalue iteration does not converge (non-finite
+/// entries).
 double min_symmetric_eigenvalue(const Eigen::Ref<const Eigen::MatrixXd>& m);
 
-/// The largest eigenvalue of a symmetric matrix (its lower triangle is read).
+/// The largest eigenvalue, as min_symmetric_eigenvalue.
 double max_symmetric_eigenvalue(const Eigen::Ref<const Eigen::MatrixXd>& m);
 
 }  // namespace sidestep
