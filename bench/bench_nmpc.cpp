@@ -39,8 +39,8 @@
 //
 //   build/bench/peers/peer_cases record /tmp/n20s16.json --case field-16-n20
 //   build/bench/peers/peer_cases replay /tmp/n20s16.json /tmp/n20s16-sidestep.json
-//   bench/.venv/bin/python bench/peers/feasibility.py /tmp/n20s16.json --steps 5-18 \
-//       --sidestep /tmp/n20s16-sidestep.json
+//   bench/.venv/bin/python bench/peers/feasibility.py /tmp/n20s16.json --steps 5-18
+//       --sidestep /tmp/n20s16-sidestep.json        (one command)
 
 #include <benchmark/benchmark.h>
 
