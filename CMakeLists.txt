@@ -60,11 +60,6 @@ if(SIDESTEP_NATIVE)
     # 10th digit); Eigen's vectorised products still use FMA instructions explicitly.
     target_compile_options(sidestep PUBLIC -march=native -ffp-contract=off
       $<$<BOOL:${SIDESTEP_HAVE_MNO_AVX512F}>:-mno-avx512f>)
-    # GCC >= 12 also reports -Wmaybe-uninitialized false positives inside Eigen's AVX loads of
-    # fixed-size 3-vectors (the same family as the -Warray-bounds ones above).
-    if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_GREATER_EQUAL 12)
-      target_compile_options(sidestep_warnings INTERFACE -Wno-maybe-uninitialized)
-    endif()
   else()
     message(STATUS "sidestep: the compiler has no -march=native; building for its default CPU")
   endif()

@@ -207,7 +207,10 @@ TEST(Alm, SolvesUnionOfTwoSpheresToKktPointMatchingBruteForce) {
       const double polar = std::numbers::pi * a / steps;
       for (int b = 0; b < 2 * steps; ++b) {
         const double azimuth = std::numbers::pi * b / steps;
-        const Eigen::Vector3d point =
+        // Dynamic-size, as max_constraint takes it: with a fixed-size Vector3d, GCC 12 at -O3
+        // with AVX warned -Wmaybe-uninitialized inside Eigen's 4-wide load in cost()'s
+        // squaredNorm (inlined here), a false positive of the Eigen issue 2506 family.
+        const Eigen::VectorXd point =
             p.centers[s] + p.radii[s] * Eigen::Vector3d(std::sin(polar) * std::cos(azimuth),
                                                         std::sin(polar) * std::sin(azimuth),
                                                         std::cos(polar));
