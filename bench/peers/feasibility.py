@@ -85,13 +85,13 @@ def starts(case: ocp.Case, step: int, random_plans: int) -> dict[str, np.ndarray
     out["braking"] = np.tile([thrust, roll, pitch], case.N)
     rng = np.random.default_rng(12345 + step)
     for r in range(random_plans):
-        out[f"random{r}"] = rng.uniform(np.tile(lo, case.N), np.tile(hi, case.N))
+        out[f"random{r}"] = rng.uniform(*case.input_box())
     return out
 
 
 def least_violation(case: ocp.Case, step: int, solvers, bounds, random_plans: int) -> dict:
     """{"s": s* (m^2), "start": the start (and IPOPT setting) that found it, "u": its plan}."""
-    lo_u, hi_u = bounds["lbx"][:NU * case.N], bounds["ubx"][:NU * case.N]
+    lo_u, hi_u = case.input_box()
     best = {"s": np.inf, "start": "", "u": None}
     for name, start in starts(case, step, random_plans).items():
         start = np.clip(start, lo_u, hi_u)

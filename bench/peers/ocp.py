@@ -74,6 +74,10 @@ class Case:
     def num_constraints(self) -> int:
         return self.N * self.M
 
+    def input_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) of the stacked inputs u (3 N): the input box repeated per stage."""
+        return np.tile(self.u_min, self.N), np.tile(self.u_max, self.N)
+
     def hover(self) -> np.ndarray:
         """The cold-start plan (every stage at hover, clipped to the box), as sidestep's."""
         u = np.clip(np.array([self.gravity, 0.0, 0.0]), self.u_min, self.u_max)
@@ -188,8 +192,7 @@ def violation(case: Case, step: int, u: np.ndarray) -> float:
     constraint_violation)."""
     c = constraints(case, step, u)
     obstacle = float(max(0.0, c.max())) if c.size else 0.0
-    lo = np.tile(case.u_min, case.N)
-    hi = np.tile(case.u_max, case.N)
+    lo, hi = case.input_box()
     box = float(max(0.0, np.max(lo - u), np.max(u - hi)))
     return max(obstacle, box)
 
@@ -261,6 +264,6 @@ def casadi_multiple_shooting(case: Case):
 
 def multiple_shooting_bounds(case: Case) -> tuple[np.ndarray, np.ndarray]:
     """(lbx, ubx) of casadi_multiple_shooting's w: the input box on u, the states free."""
-    lbx = np.concatenate([np.tile(case.u_min, case.N), np.full(NX * case.N, -np.inf)])
-    ubx = np.concatenate([np.tile(case.u_max, case.N), np.full(NX * case.N, np.inf)])
-    return lbx, ubx
+    lo, hi = case.input_box()
+    return (np.concatenate([lo, np.full(NX * case.N, -np.inf)]),
+            np.concatenate([hi, np.full(NX * case.N, np.inf)]))

@@ -124,8 +124,7 @@ def build_open(cases_path: Path, build_dir: Path) -> None:
         started = time.monotonic()
         u, p, f, c = ocp.casadi_single_shooting(case)
         problem = og.builder.Problem(u, p, f).with_constraints(
-            og.constraints.Rectangle(list(np.tile(case.u_min, case.N)),
-                                     list(np.tile(case.u_max, case.N))))
+            og.constraints.Rectangle(*(list(bound) for bound in case.input_box())))
         if case.M > 0 and settings["method"] == "penalty":
             problem = problem.with_penalty_constraints(ca.fmax(0.0, c))
         elif case.M > 0:
@@ -292,8 +291,7 @@ def run_ipopt(case: ocp.Case, steps: int, form: str, warm_duals: bool) -> dict:
         w, p, f, g = ocp.casadi_single_shooting(case)
         lbg = np.full(case.num_constraints, -np.inf)
         ubg = np.zeros(case.num_constraints)
-        lbx = np.tile(case.u_min, case.N)
-        ubx = np.tile(case.u_max, case.N)
+        lbx, ubx = case.input_box()
     else:
         w, p, f, g, lbg, ubg = ocp.casadi_multiple_shooting(case)
         lbx, ubx = ocp.multiple_shooting_bounds(case)

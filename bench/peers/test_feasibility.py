@@ -39,7 +39,7 @@ class LeastViolation(unittest.TestCase):
         case.states[0] = [0.0, -2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
         case.u_min[1:] = 0.0
         case.u_max[1:] = 0.0
-        full_thrust = np.tile(case.u_max, case.N)
+        full_thrust = case.input_box()[1]
         expected = float(ocp.constraints(case, 0, full_thrust).max())
         self.assertGreater(expected, 0.1)  # infeasible: the test is about the optimum
         for name, start in feasibility.starts(case, 0, 2).items():
@@ -63,8 +63,9 @@ class LeastViolation(unittest.TestCase):
         best = least_violation(case)
         self.assertLess(best["s"], -0.05)
         u = np.asarray(best["u"])
-        self.assertTrue(np.all(u >= np.tile(case.u_min, case.N) - 1e-12))
-        self.assertTrue(np.all(u <= np.tile(case.u_max, case.N) + 1e-12))
+        lo, hi = case.input_box()
+        self.assertTrue(np.all(u >= lo - 1e-12))
+        self.assertTrue(np.all(u <= hi + 1e-12))
         self.assertAlmostEqual(float(ocp.constraints(case, 0, u).max()), best["s"], delta=1e-12)
 
     def test_a_shell_around_the_first_predicted_position_is_its_keep_out_radius_squared(self):
