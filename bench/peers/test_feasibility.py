@@ -12,7 +12,7 @@ import numpy as np
 
 import feasibility
 import ocp
-from test_ocp import make_case
+from test_ocp import make_case, write_inputs
 
 HERE = Path(__file__).resolve().parent
 
@@ -84,10 +84,7 @@ class CommandLine(unittest.TestCase):
 
     def test_bad_input_exits_2_with_a_message(self):
         with tempfile.TemporaryDirectory() as tmp:
-            cases = Path(tmp) / "cases.json"
-            cases.write_text(json.dumps({"cases": [make_case().data]}))
-            not_json = Path(tmp) / "bad.json"
-            not_json.write_text("{")
+            cases, not_json = write_inputs(tmp)
             no_spheres = Path(tmp) / "empty.json"
             no_spheres.write_text(json.dumps({"cases": [make_case(spheres=[]).data]}))
             for args, message in [

@@ -3,8 +3,10 @@ the peers' problems are built from. Run: bench/.venv/bin/python -m unittest test
 (from bench/peers; bench/peers/run --smoke runs it). sidestep's own cost of its plans is
 checked against ocp.cost in peers.py solve as well (to 1e-9, every step)."""
 
+import json
 import math
 import unittest
+from pathlib import Path
 
 import numpy as np
 
@@ -29,6 +31,16 @@ def make_case(N=5, spheres=None, velocity_weight=0.0, input_weight=0.0):
         "states": [[0.0, -2.0, 1.0, 0.2, 0.2, 0.1, 1.0, 0.5],
                    [0.01, -1.99, 1.0, 0.2, 0.21, 0.1, 0.9, 0.45]],
     })
+
+
+def write_inputs(folder):
+    """For the command-line tests of the tools: a cases file holding make_case() and a file
+    that is not JSON, in `folder`; returns their paths."""
+    cases = Path(folder) / "cases.json"
+    cases.write_text(json.dumps({"cases": [make_case().data]}))
+    not_json = Path(folder) / "bad.json"
+    not_json.write_text("{")
+    return cases, not_json
 
 
 class Model(unittest.TestCase):
