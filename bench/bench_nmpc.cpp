@@ -14,6 +14,14 @@
 //   unconverged                 steps whose status was not `converged`
 //   max_iteration_steps         steps that used up the iteration budget
 //   active_steps                steps whose plan touches a keep-out shell (c_i >= -1e-3 m^2)
+//   before_arrival_median_us,   the median wall time of the steps before and from the time
+//   after_arrival_median_us     the recorded run reached the target (NaN when there are
+//                               none). After arrival the drone holds the target against the
+//                               noise: with the seed's zero input weight each such problem
+//                               is a bang-bang correction of a few centimetres whose switches
+//                               move from step to step, so those steps change more bounds
+//                               per QP than the flight's; in the seed's 25 s cases they are
+//                               most of the 500 and set the overall median.
 //
 // Cases: N in {10, 20, 40} x M in {1, 4, 16} (M = 1 is the seed's sphere; the others are
 // added around the path of the seed's run at that N, a third of them reaching into it so
@@ -50,6 +58,7 @@
 #include <cmath>
 #include <cstdio>
 #include <ctime>
+#include <limits>
 #include <map>
 #include <span>
 #include <string>
@@ -88,6 +97,7 @@ struct Recording {
   Scenario scenario;
   std::vector<ThrustAttitude::State> states;  // K true states
   std::vector<double> times;                  // K (s)
+  double arrival = std::numeric_limits<double>::infinity();  // time the run reached the target (s)
 };
 
 /// Flies the case once (cached per scenario, horizon and sphere count); more than one sphere
@@ -115,6 +125,7 @@ const Recording& recording(const std::string& name, int horizon, int num_spheres
     rec.times.push_back(row.t);
   }
   const sidestep::RunSummary& sum = run.summary;
+  if (sum.reached && sum.time_to_target) rec.arrival = *sum.time_to_target;
   std::fprintf(stderr,
                "[ recording ] %s N=%d spheres=%d: reached %d (t %.2f s), collision %d, min "
                "clearance %.3f m, closed-loop median %.3f ms p99 %.3f ms, %d steps not "
@@ -150,7 +161,7 @@ void replay(benchmark::State& state, int horizon, int num_spheres,
   Nmpc<ThrustAttitude> controller(ThrustAttitude{}, params);
   const std::span<const Sphere> spheres(s.obstacles);
 
-  std::vector<double> step_us, step_cpu_us;
+  std::vector<double> step_us, step_cpu_us, before_arrival_us, after_arrival_us;
   step_us.reserve(rec.states.size() * 8);
   step_cpu_us.reserve(rec.states.size() * 8);
   Eigen::VectorXd constraints(controller.problem().max_constraints());
@@ -170,6 +181,7 @@ void replay(benchmark::State& state, int horizon, int num_spheres,
       benchmark::DoNotOptimize(command.u.data());
       replay_seconds += seconds;
       step_us.push_back(1e6 * seconds);
+      (rec.times[k] < rec.arrival ? before_arrival_us : after_arrival_us).push_back(1e6 * seconds);
       iterations += command.iterations;
       max_violation = std::max(max_violation, command.constraint_violation);
       if (command.status != sidestep::SolverStatus::Converged) ++unconverged;
@@ -192,6 +204,11 @@ void replay(benchmark::State& state, int horizon, int num_spheres,
   state.counters["unconverged"] = unconverged / static_cast<double>(state.iterations());
   state.counters["max_iteration_steps"] = budget_steps / static_cast<double>(state.iterations());
   state.counters["active_steps"] = active_steps / static_cast<double>(state.iterations());
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  state.counters["before_arrival_median_us"] =
+      before_arrival_us.empty() ? nan : percentile(before_arrival_us, 0.5);
+  state.counters["after_arrival_median_us"] =
+      after_arrival_us.empty() ? nan : percentile(after_arrival_us, 0.5);
 }
 
 void BM_Replay(benchmark::State& state) {
