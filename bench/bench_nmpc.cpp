@@ -16,12 +16,13 @@
 //   active_steps                steps whose plan touches a keep-out shell (c_i >= -1e-3 m^2)
 //   before_arrival_median_us,   the median wall time of the steps before and from the time
 //   after_arrival_median_us     the recorded run reached the target (NaN when there are
-//                               none). After arrival the drone holds the target against the
-//                               noise: with the seed's zero input weight each such problem
-//                               is a bang-bang correction of a few centimetres whose switches
-//                               move from step to step, so those steps change more bounds
-//                               per QP than the flight's; in the seed's 25 s cases they are
-//                               most of the 500 and set the overall median.
+//                               none; a run that does not end within the target's tolerance
+//                               counts every step as before). After arrival the drone holds
+//                               the target against the noise: with the seed's zero input
+//                               weight each such problem is a bang-bang correction of a few
+//                               centimetres. At N = 20 and 40 those steps are most of the
+//                               500 and cost about 3x the flight's (static, N = 20: 0.25 and
+//                               0.08 ms); at N = 10 the run arrives only after ~20 s.
 //
 // Cases: N in {10, 20, 40} x M in {1, 4, 16} (M = 1 is the seed's sphere; the others are
 // added around the path of the seed's run at that N, a third of them reaching into it so
@@ -164,6 +165,8 @@ void replay(benchmark::State& state, int horizon, int num_spheres,
   std::vector<double> step_us, step_cpu_us, before_arrival_us, after_arrival_us;
   step_us.reserve(rec.states.size() * 8);
   step_cpu_us.reserve(rec.states.size() * 8);
+  before_arrival_us.reserve(rec.states.size() * 8);
+  after_arrival_us.reserve(rec.states.size() * 8);
   Eigen::VectorXd constraints(controller.problem().max_constraints());
   double iterations = 0.0, max_violation = 0.0;
   int unconverged = 0, budget_steps = 0, active_steps = 0;

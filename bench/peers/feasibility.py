@@ -117,18 +117,9 @@ def fail(message: str) -> NoReturn:
 
 def load_case(path: str, name: str | None) -> ocp.Case:
     try:
-        cases = json.loads(Path(path).read_text())["cases"]
-        if not cases:
-            fail(f"{path}: no cases")
-        data = next((c for c in cases if name in (None, c.get("name"))), None)
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
-        fail(f"{path}: not a peer_cases file ({type(e).__name__}: {e})")
-    if data is None:
-        fail(f"{path}: no case named {name}")
-    try:
-        return ocp.Case(data)
-    except (ValueError, KeyError, TypeError) as e:
-        fail(f"{path}: case {data.get('name')}: {type(e).__name__}: {e}")
+        return ocp.load_case(path, name)
+    except ocp.CaseFileError as e:
+        fail(str(e))
 
 
 def sidestep_violations(path: str, case: ocp.Case) -> list[float]:

@@ -9,14 +9,20 @@ bench/peers/build/cases.json); PEER_CASES is that program. Why this and not benc
 BM_Replay over N: BM_Replay replays at each N the run flown at that N, and those runs differ
 (at N = 10 the drone reaches the target after 20 s, at N = 20 after 7.7 s), so its N = 10 row
 holds mostly flight and its N = 20 row mostly hovering at the target. Here every horizon
-solves the problems at exactly the same states and times, so what changes is N alone.
+solves the problems at exactly the same states and times (the first K with --steps), so what
+changes is N alone.
 
 sidestep: `peer_cases replay` (per-solve time inside the process, the fastest of --repeats).
 IPOPT: peers.run_ipopt in multiple shooting with the dual warm start, the variant the full
 benchmark's probe picked for the seed's static and dynamic cases (bench/peers/results.json),
-timed by CasADi's t_wall_total. Both plans are scored by ocp.py's one cost function.
-It prints a table (median and p99 per N, the growth from the previous N, IPOPT's mean
-iteration count, the ratio of medians) and writes OUT.json with the same numbers.
+timed by CasADi's t_wall_total, the fastest of --repeats. Both are scored by peers.score
+(ocp.py's one cost function; sidestep's own costs are checked against it to 1e-9).
+It prints a table (median and p99 per N, the growth of the median from the previous N, the
+mean QPs per step and IPOPT's mean iterations, the ratio of medians, the cost gap) and writes
+OUT.json (default: horizon-sweep-<case>.json beside CASES.json) with the same numbers and the
+IPOPT settings used.
+
+Exit: 0 done; 1 the replay or a solver failed; 2 bad input (a message names it).
 """
 
 from __future__ import annotations
@@ -28,16 +34,20 @@ import math
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
 import ocp
 import peers
 
+IPOPT_FORM, IPOPT_WARM_DUALS = "multiple", True
 
-def fail(message: str) -> None:
-    """Bad input: the message on stderr, exit 2 (as feasibility.py and argparse)."""
+
+def fail(message: str) -> NoReturn:
+    """Bad input: the message on stderr, exit 2 (as feasibility.py and peer_cases)."""
     print(f"horizon_sweep: {message}", file=sys.stderr)
     sys.exit(2)
 
@@ -67,15 +77,24 @@ def parse_horizons(text: str) -> list[int]:
     return horizons
 
 
+def growth(now: float, before: float | None) -> float | None:
+    """now / before, None for the first row."""
+    return None if before is None else now / before
+
+
+def format_growth(g: float | None) -> str:
+    return f"{'-':>7}" if g is None else f"{g:>6.2f}x"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("cases")
-    ap.add_argument("peer_cases")
-    ap.add_argument("--case", default="static-obstacle")
-    ap.add_argument("--horizons", default="10,20,40")
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--steps", type=int, default=None)
-    ap.add_argument("--out", default=None)
+    ap.add_argument("cases", help="cases.json from peer_cases record")
+    ap.add_argument("peer_cases", help="the peer_cases program")
+    ap.add_argument("--case", default="static-obstacle", help="the case's name")
+    ap.add_argument("--horizons", default="10,20,40", help="N values, comma-separated")
+    ap.add_argument("--repeats", type=int, default=3, help="solves per step; the fastest counts")
+    ap.add_argument("--steps", type=int, default=None, help="the first K states only")
+    ap.add_argument("--out", default=None, help="the results (JSON)")
     args = ap.parse_args()
     horizons = parse_horizons(args.horizons)
     if args.repeats < 1:
@@ -83,65 +102,66 @@ def main() -> None:
     if args.steps is not None and args.steps < 1:
         fail(f"--steps must be >= 1 (got {args.steps})")
     try:
-        recorded = json.loads(Path(args.cases).read_text())["cases"]
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        fail(f"{args.cases}: not a peer_cases file ({e})")
-    found = [c for c in recorded if c.get("name") == args.case]
-    if not found:
-        names = ", ".join(str(c.get("name")) for c in recorded)
-        fail(f"{args.cases}: no case {args.case!r} (it has {names})")
-
+        case = ocp.load_case(args.cases, args.case)
+    except ocp.CaseFileError as e:
+        fail(str(e))
+    if case.steps == 0 or len(case.states) != case.steps:
+        fail(f"{args.cases}: case {args.case}: {len(case.states)} states for {case.steps} times "
+             f"(need as many, at least one)")
+    if args.steps is not None and args.steps > case.steps:
+        fail(f"--steps {args.steps}: case {args.case} has {case.steps} states")
     if not (os.path.isfile(args.peer_cases) and os.access(args.peer_cases, os.X_OK)):
         fail(f"{args.peer_cases}: not an executable (build peer_cases: bench/peers/run)")
     out = Path(args.out) if args.out else Path(args.cases).with_name(f"horizon-sweep-{args.case}.json")
     if not out.parent.is_dir():
         fail(f"--out {out}: no such folder")
-    cases_path = out.with_name(out.stem + "-cases.json")
-    sidestep_path = out.with_name(out.stem + "-sidestep.json")
-    cases_path.write_text(json.dumps({"cases": sweep_cases(found[0], horizons, args.steps)}))
-    replay = subprocess.run([args.peer_cases, "replay", str(cases_path), str(sidestep_path),
-                             "--repeats", str(args.repeats)])
-    if replay.returncode != 0:
-        sys.exit(f"horizon_sweep: {args.peer_cases} replay failed (exit {replay.returncode})")
-    sidestep = {c["name"]: c for c in json.loads(sidestep_path.read_text())["cases"]}
 
-    rows = []
-    for raw in json.loads(cases_path.read_text())["cases"]:
-        case = ocp.Case(raw)
-        side = sidestep[case.name]
-        ours = peers.score(case, side["solve_ms"], [s == "converged" for s in side["status"]],
-                           [np.array(u) for u in side["inputs"]])
-        ip = peers.repeated(lambda: peers.run_ipopt(case, case.steps, "multiple", True), args.repeats)
-        theirs = peers.score(case, ip["solve_ms"], ip["converged"], ip["inputs"])
-        rows.append({"N": case.N, "steps": case.steps,
-                     "sidestep": dict(ours, mean_iterations=float(np.mean(side["iterations"]))),
-                     "ipopt": dict(theirs, mean_iterations=float(np.mean(ip["iterations"])))})
-        print(f"[{case.name}] done", file=sys.stderr, flush=True)
+    swept = [ocp.Case(c) for c in sweep_cases(case.data, horizons, args.steps)]
+    with tempfile.TemporaryDirectory(prefix="horizon-sweep-") as tmp:
+        cases_path, sidestep_path = Path(tmp) / "cases.json", Path(tmp) / "sidestep.json"
+        cases_path.write_text(json.dumps({"cases": [c.data for c in swept]}))
+        replay = subprocess.run([args.peer_cases, "replay", str(cases_path), str(sidestep_path),
+                                 "--repeats", str(args.repeats)])
+        if replay.returncode != 0:
+            sys.exit(f"horizon_sweep: {args.peer_cases} replay failed (exit {replay.returncode})")
+        sidestep = {c["name"]: c for c in json.loads(sidestep_path.read_text())["cases"]}
+
+    rows, settings = [], None
+    for c in swept:
+        side = sidestep[c.name]
+        ours = peers.score_sidestep(c, side)
+        ours["mean_iterations"] = float(np.mean(side["iterations"]))
+        ip = peers.repeated(lambda: peers.run_ipopt(c, c.steps, IPOPT_FORM, IPOPT_WARM_DUALS),
+                            args.repeats)
+        theirs = peers.score(c, ip["solve_ms"], ip["converged"], ip["inputs"])
+        theirs["mean_iterations"] = float(np.mean(ip["iterations"]))
+        settings = ip["settings"]
+        rows.append({"N": c.N, "steps": c.steps, "sidestep": ours, "ipopt": theirs})
+        print(f"[{c.name}] done", file=sys.stderr, flush=True)
+
+    previous = None
+    for row in rows:
+        for solver in ("sidestep", "ipopt"):
+            row[solver]["growth"] = growth(row[solver]["median_ms"],
+                                           previous[solver]["median_ms"] if previous else None)
+        row["ipopt_over_sidestep"] = row["ipopt"]["median_ms"] / row["sidestep"]["median_ms"]
+        row["cost_gap_percent"] = (100.0 * (row["sidestep"]["mean_cost"] - row["ipopt"]["mean_cost"])
+                                   / abs(row["ipopt"]["mean_cost"]))
+        previous = row
 
     print(f"{args.case}: the same {rows[0]['steps']} states at every N "
           f"(medians and p99 in ms; growth: this median over the previous N's)")
     print(f"{'N':>4} {'sidestep':>9} {'p99':>8} {'growth':>7} {'QPs':>6} {'IPOPT':>8} {'growth':>7} "
           f"{'iter':>6} {'ratio':>7} {'cost vs IPOPT':>14}")
-    previous = None
     for row in rows:
         s, i = row["sidestep"], row["ipopt"]
-        grow_s = grow_i = math.nan
-        if previous is not None:
-            grow_s = s["median_ms"] / previous["sidestep"]["median_ms"]
-            grow_i = i["median_ms"] / previous["ipopt"]["median_ms"]
-        row["sidestep"]["growth"] = grow_s
-        row["ipopt"]["growth"] = grow_i
-        gap = 100.0 * (s["mean_cost"] - i["mean_cost"]) / abs(i["mean_cost"])
-        row["cost_gap_percent"] = gap
-        def growth(g):
-            return f"{'-':>7}" if math.isnan(g) else f"{g:>6.2f}x"
-        print(f"{row['N']:>4} {s['median_ms']:>9.3f} {s['p99_ms']:>8.3f} {growth(grow_s)} "
-              f"{s['mean_iterations']:>6.2f} {i['median_ms']:>8.3f} {growth(grow_i)} "
-              f"{i['mean_iterations']:>6.2f} {i['median_ms'] / s['median_ms']:>6.1f}x {gap:>+13.4f}%")
-        previous = row
+        print(f"{row['N']:>4} {s['median_ms']:>9.3f} {s['p99_ms']:>8.3f} {format_growth(s['growth'])} "
+              f"{s['mean_iterations']:>6.2f} {i['median_ms']:>8.3f} {format_growth(i['growth'])} "
+              f"{i['mean_iterations']:>6.2f} {row['ipopt_over_sidestep']:>6.1f}x "
+              f"{row['cost_gap_percent']:>+13.4f}%")
+    doc = {"case": args.case, "repeats": args.repeats, "ipopt_settings": settings, "rows": rows}
     tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(json.dumps({"case": args.case, "repeats": args.repeats, "rows": rows},
-                              indent=2, allow_nan=True) + "\n")
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
     tmp.replace(out)
     print(f"horizon_sweep: wrote {out}")
 

@@ -25,6 +25,9 @@ c is in m^2, k-major (the spheres of stage 1, then stage 2, ...), as sidestep's 
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 
 NX, NU = 8, 3
@@ -267,3 +270,24 @@ def multiple_shooting_bounds(case: Case) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = case.input_box()
     return (np.concatenate([lo, np.full(NX * case.N, -np.inf)]),
             np.concatenate([hi, np.full(NX * case.N, np.inf)]))
+
+
+class CaseFileError(Exception):
+    """A cases file that cannot be used; the message names the file and what is wrong."""
+
+
+def load_case(path: str, name: str | None = None) -> Case:
+    """The case named `name` (the first if None) of a `peer_cases record` file."""
+    try:
+        cases = json.loads(Path(path).read_text())["cases"]
+        if not cases:
+            raise CaseFileError(f"{path}: no cases")
+        data = next((c for c in cases if name in (None, c.get("name"))), None)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        raise CaseFileError(f"{path}: not a peer_cases file ({type(e).__name__}: {e})") from e
+    if data is None:
+        raise CaseFileError(f"{path}: no case named {name}")
+    try:
+        return Case(data)
+    except (ValueError, KeyError, TypeError, AttributeError) as e:
+        raise CaseFileError(f"{path}: case {data.get('name')}: {type(e).__name__}: {e}") from e

@@ -356,6 +356,18 @@ def repeated(run, repeats: int) -> dict:
 
 # ---- scoring ---------------------------------------------------------------------------
 
+def score_sidestep(case: ocp.Case, side: dict) -> dict:
+    """score() of sidestep's replay of `case` (one case of `peer_cases replay`'s output), after
+    checking that the shared scoring agrees with sidestep's own cost of every plan (to 1e-9)."""
+    inputs = [np.array(u) for u in side["inputs"]]
+    own = np.array(side["cost"])
+    shared = np.array([ocp.cost(case, k, inputs[k]) for k in range(case.steps)])
+    gap = float(np.max(np.abs(own - shared) / np.maximum(1.0, np.abs(own))))
+    if gap > 1e-9:
+        raise SystemExit(f"{case.name}: ocp.py's cost differs from sidestep's by {gap:.2e}")
+    return score(case, side["solve_ms"], [s == "converged" for s in side["status"]], inputs)
+
+
 def percentile(values, q: float) -> float:
     """Nearest rank, as sidestep's summary (src/sim/summary.cpp)."""
     v = sorted(values)
@@ -385,17 +397,8 @@ def solve(args) -> None:
     settings = {}
     for case in cases:
         steps = case.steps
-        side = sidestep[case.name]
-        side_inputs = [np.array(u) for u in side["inputs"]]
-        # The shared scoring must agree with sidestep's own cost of its plans.
-        own = np.array(side["cost"])
-        shared = np.array([ocp.cost(case, k, side_inputs[k]) for k in range(steps)])
-        gap = float(np.max(np.abs(own - shared) / np.maximum(1.0, np.abs(own))))
-        if gap > 1e-9:
-            raise SystemExit(f"{case.name}: ocp.py's cost differs from sidestep's by {gap:.2e}")
         row = {"name": case.name, "N": case.N, "spheres": case.M, "steps": steps, "solvers": {}}
-        row["solvers"]["sidestep"] = score(case, side["solve_ms"],
-                                           [s == "converged" for s in side["status"]], side_inputs)
+        row["solvers"]["sidestep"] = score_sidestep(case, sidestep[case.name])
         print(f"[{case.name}] sidestep done", file=sys.stderr, flush=True)
 
         started = time.monotonic()

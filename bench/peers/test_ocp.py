@@ -5,6 +5,7 @@ checked against ocp.cost in peers.py solve as well (to 1e-9, every step)."""
 
 import json
 import math
+import tempfile
 import unittest
 from pathlib import Path
 
@@ -84,6 +85,27 @@ class Model(unittest.TestCase):
         case = make_case(N=2)
         centers = case.stage_centers(1.0)  # c0 + w (t0 + k ts), k = 1, 2
         np.testing.assert_allclose(centers[:, 0, :], [[0, 3 + 0.5 * 1.05, 1], [0, 3 + 0.5 * 1.1, 1]])
+
+    def test_input_box_repeats_the_stage_box_for_every_stage(self):
+        case = make_case(N=4)
+        lo, hi = case.input_box()
+        self.assertEqual(lo.shape, (ocp.NU * 4,))
+        self.assertEqual(hi.shape, (ocp.NU * 4,))
+        for k in range(4):
+            np.testing.assert_array_equal(lo[3 * k:3 * k + 3], [5.0, -0.35, -0.35])
+            np.testing.assert_array_equal(hi[3 * k:3 * k + 3], [13.5, 0.35, 0.35])
+
+    def test_load_case_names_the_file_and_what_is_wrong(self):
+        with tempfile.TemporaryDirectory() as tmp:
+            cases, not_json = write_inputs(tmp)
+            self.assertEqual(ocp.load_case(str(cases)).name, "test")
+            self.assertEqual(ocp.load_case(str(cases), "test").N, 5)
+            for path, name, message in [(str(not_json), None, "not a peer_cases file"),
+                                        (str(cases), "nope", "no case named nope")]:
+                with self.assertRaises(ocp.CaseFileError) as raised:
+                    ocp.load_case(path, name)
+                self.assertIn(path, str(raised.exception))
+                self.assertIn(message, str(raised.exception))
 
     def test_shift_repeats_the_last_stage(self):
         case = make_case(N=3)
