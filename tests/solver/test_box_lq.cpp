@@ -27,16 +27,35 @@ struct RandomSummary {
   int with_free_components = 0;
   double worst_kkt = 0.0;
   int max_iterations = 0;
+  int interior_iterations = 0;  // summed, with BoxLqStart::Interior
+  int active_set_iterations = 0;            // summed, of the solves checked
+  int reference_active_set_iterations = 0;  // summed, of the default start (Interior only)
+  double worst_difference = 0.0;  // between the two starts' results (Interior only)
 };
 
 template <int NX, int NU>
-void check_random_instances(unsigned seed, int count, RandomSummary& summary) {
+void check_random_instances(unsigned seed, int count, RandomSummary& summary,
+                            BoxLqStart start = BoxLqStart::WarmStart) {
   std::mt19937 rng(seed);
   std::uniform_int_distribution<int> horizon(1, 25);
   for (int trial = 0; trial < count; ++trial) {
     const Instance<NX, NU> in = random_instance<NX, NU>(rng, horizon(rng));
     BoxLqSolver<NX, NU> solver(in.problem);
-    const BoxLqStats stats = solver.solve(in.x0, in.linear);
+    const BoxLqStats stats = solver.solve(in.x0, in.linear, start);
+    if (start == BoxLqStart::Interior) {
+      // The same minimiser as from the default start (the problem is strictly convex: R is
+      // regularised), to the KKT tolerance's effect on u.
+      BoxLqSolver<NX, NU> reference(in.problem);
+      const BoxLqStats reference_stats = reference.solve(in.x0, in.linear);
+      ASSERT_EQ(reference_stats.status, SolverStatus::Converged);
+      summary.reference_active_set_iterations += reference_stats.iterations;
+      for (std::size_t k = 0; k < solver.inputs().size(); ++k) {
+        summary.worst_difference = std::max(
+            summary.worst_difference,
+            (solver.inputs()[k] - reference.inputs()[k]).template lpNorm<Eigen::Infinity>());
+      }
+      summary.interior_iterations += stats.interior_iterations;
+    }
     ASSERT_EQ(stats.status, SolverStatus::Converged) << "trial " << trial;
     const Kkt kkt = kkt_conditions(in, solver.inputs());
     EXPECT_LE(kkt.worst(), 1e-8) << "trial " << trial << " stationarity " << kkt.stationarity
@@ -45,6 +64,7 @@ void check_random_instances(unsigned seed, int count, RandomSummary& summary) {
     EXPECT_EQ(kkt.primal, 0.0) << "trial " << trial;
     EXPECT_LE(stats.kkt_residual, 1e-10);
     ++summary.instances;
+    summary.active_set_iterations += stats.iterations;
     summary.unstable += spectral_radius(in.problem.a) > 1.0 ? 1 : 0;
     summary.with_active_bounds += kkt.active > 0 ? 1 : 0;
     summary.with_free_components += kkt.free > 0 ? 1 : 0;
@@ -67,6 +87,44 @@ TEST(BoxLq, RandomInstancesSatisfyKktConditionsWithinOneEMinusEight) {
   EXPECT_GE(summary.unstable, summary.instances / 10);
   RecordProperty("worst_kkt", scientific(summary.worst_kkt));
   RecordProperty("max_iterations", summary.max_iterations);
+}
+
+// The interior start ends at the same exact minimiser, on the same instances (with one-sided,
+// fixed and unbounded components among them); its interior-point iterations must have run.
+TEST(BoxLq, InteriorStartReachesTheSameMinimiserOnRandomInstances) {
+  RandomSummary summary;
+  check_random_instances<6, 3>(1, 150, summary, BoxLqStart::Interior);
+  check_random_instances<4, 2>(2, 150, summary, BoxLqStart::Interior);
+  check_random_instances<3, 1>(3, 100, summary, BoxLqStart::Interior);
+  check_random_instances<8, 4>(4, 60, summary, BoxLqStart::Interior);
+  EXPECT_EQ(summary.instances, 460);
+  EXPECT_GE(summary.interior_iterations, summary.instances);  // at least one each, on average
+  EXPECT_LE(summary.worst_difference, 1e-6);
+  // The interior-point phase finds most of the active set: the active-set phase after it
+  // takes at most half the iterations the default start (the cold start P(0)) takes (measured:
+  // 419 against 1384, after 3261 interior-point iterations).
+  EXPECT_LE(2 * summary.active_set_iterations, summary.reference_active_set_iterations);
+  RecordProperty("worst_kkt", scientific(summary.worst_kkt));
+  RecordProperty("worst_difference", scientific(summary.worst_difference));
+  RecordProperty("interior_iterations", summary.interior_iterations);
+  RecordProperty("active_set_iterations", summary.active_set_iterations);
+  RecordProperty("reference_active_set_iterations", summary.reference_active_set_iterations);
+}
+
+// A stage whose curvature is negative (as a Newton model can be): the interior start reports
+// NotFinite, as the active-set method does, and neither throws.
+TEST(BoxLq, InteriorStartOnANonConvexStageReturnsNotFinite) {
+  std::mt19937 rng(11);
+  const Instance<4, 2> in = random_instance<4, 2>(rng, 6);
+  BoxLqSolver<4, 2> solver(in.problem);
+  BoxLqSolver<4, 2>::StateMatrix q = -10.0 * BoxLqSolver<4, 2>::StateMatrix::Identity();
+  for (int k = 0; k < 6; ++k) {
+    solver.set_stage(k, in.problem.a, in.problem.b, BoxLqSolver<4, 2>::State::Zero(), q,
+                     BoxLqSolver<4, 2>::GainMatrix::Zero(), -1.0 * in.problem.r, in.linear.q,
+                     in.linear.r);
+  }
+  EXPECT_EQ(solver.solve(in.x0, BoxLqStart::Interior).status, SolverStatus::NotFinite);
+  EXPECT_EQ(solver.solve(in.x0).status, SolverStatus::NotFinite);
 }
 
 // Strongly unstable A (spectral radius 1.3..1.9) over up to 25 stages: the condensed

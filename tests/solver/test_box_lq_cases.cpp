@@ -89,6 +89,14 @@ TEST(BoxLq, InvalidSetupDataThrows) {
   BoxLqParams params;
   params.max_iterations = 0;
   EXPECT_THROW((Solver{good, params}), std::invalid_argument);
+  for (double tolerance : {0.0, -1.0, std::nan(""), kInf}) {
+    params = BoxLqParams{};
+    params.interior_tolerance = tolerance;
+    EXPECT_THROW((Solver{good, params}), std::invalid_argument) << tolerance;
+  }
+  params = BoxLqParams{};
+  params.max_interior_iterations = 0;
+  EXPECT_THROW((Solver{good, params}), std::invalid_argument);
   EXPECT_NO_THROW(Solver{good});
 }
 

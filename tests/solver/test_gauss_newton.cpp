@@ -241,6 +241,41 @@ TEST(GaussNewton, ANonConvexNewtonModelIsRetriedWithGaussNewtonsAtTheSameDamping
   RecordProperty("gauss_newton_fallbacks", fallbacks);
 }
 
+// The Gauss-Newton QP after a non-convex first Newton QP starts with interior-point
+// iterations (interior_first_qp); it ends at the same exact QP minimiser, so the solve takes
+// the same iterates as without, to rounding.
+TEST(GaussNewton, TheInteriorStartOfTheFirstGaussNewtonQpChangesNoIterate) {
+  std::mt19937 rng(17);
+  int interior_starts = 0;
+  for (int trial = 0; trial < 8; ++trial) {
+    Problem problem = make_problem(true, 0);
+    random_case(rng, problem);
+    GaussNewtonParams with, without;
+    with.interior_first_qp = true;
+    ASSERT_FALSE(without.interior_first_qp);  // the default
+    Solver solver_with(kHorizon, with), solver_without(kHorizon, without);
+    const ModelRecorder recorder{problem, solver_with, {}};
+    Eigen::VectorXd z_with = hover_plan(problem), z_without = hover_plan(problem);
+    const Eigen::VectorXd y(0);
+    const PanocLimits limits{1e-8, 500, 10.0};
+    const PanocStats a = solver_with.solve(recorder, y, 1.0, z_with, limits);
+    const PanocStats b = solver_without.solve(problem, y, 1.0, z_without, limits);
+    ASSERT_EQ(a.status, SolverStatus::Converged) << "trial " << trial;
+    ASSERT_EQ(b.status, SolverStatus::Converged) << "trial " << trial;
+    EXPECT_EQ(a.iterations, b.iterations) << "trial " << trial;
+    EXPECT_LE((z_with - z_without).lpNorm<Eigen::Infinity>(), 1e-8) << "trial " << trial;
+    // The interior start was used when the first model was Newton's and the second
+    // Gauss-Newton's at the same point (the first QP was not convex).
+    const auto& calls = recorder.calls;
+    if (calls.size() >= 2 && calls[0].curvature == ModelCurvature::Newton &&
+        calls[1].curvature == ModelCurvature::GaussNewton) {
+      ++interior_starts;
+    }
+  }
+  EXPECT_GT(interior_starts, 0) << "no case started with a non-convex Newton QP";
+  RecordProperty("interior_starts", interior_starts);
+}
+
 // With spheres on the way, the ALM around either inner solver finds the same constrained
 // plan (violation <= 1e-4 m^2, costs equal to 1e-4 relative) or another local minimum, and
 // Newton's is the better one on all but at most one of the trials where they differ.

@@ -46,6 +46,20 @@
 //   iterations and across solves: in a closed loop with a steady active set a solve is
 //   products only. set_stage(k) invalidates the cache of stages 0..k.
 //
+// Interior start (solve(x0, BoxLqStart::Interior)): before the active-set iterations, a few
+// primal-dual interior-point iterations (Mehrotra's predictor-corrector) on the box, each one
+// full Riccati factorisation with the barrier's curvature z/s added to R_k's diagonal and two
+// sweeps of newton_step; the point is then snapped (a component whose bound multiplier
+// exceeds its distance to the bound is put on it) and the active-set method finishes from
+// there, so the result is the same exact minimiser. Why: the active-set method re-factorises
+// from the changed stage back to stage 0 at every change of the held set, so a QP whose warm
+// start has many bounds wrong costs many sweeps; the interior-point iterations find most of
+// the active set at a fixed ~10 sweeps. The NMPC's Gauss-Newton solver uses it for the
+// Gauss-Newton QP that follows a non-convex first Newton QP of a solve, the one that moves
+// furthest from the warm start (solver/gauss_newton.hpp, with the measurements). The starting complementarity is 1e-2, in
+// units of the cost: a badly scaled problem only takes more of the bounded iterations, the
+// active-set phase still ends at the exact minimiser.
+//
 // Structure: A_k and B_k are kept as StageMatrix (solver/stage_matrix.hpp), dense and as
 // their non-zero entries, so the Riccati products cost nnz column updates (the NMPC's 8 x 8
 // A has 16 non-zeros). The other products with an nx x nx or nx-long operand are written
@@ -61,6 +75,7 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -94,6 +109,17 @@ struct BoxLqParams {
   /// Typical solves take 1..15; a cold start of 150 nearly free inputs (zero input weight,
   /// R regularised) can take ~100.
   int max_iterations = 500;
+  /// Interior start only: its iterations stop when the mean complementarity s'z / m is at most
+  /// this (in units of the cost) and the stationarity residual at most 100 times it, or after
+  /// max_interior_iterations.
+  double interior_tolerance = 1e-8;
+  int max_interior_iterations = 30;  ///< >= 1
+};
+
+/// Where a solve starts its active-set iterations (BoxLqSolver::solve).
+enum class BoxLqStart {
+  WarmStart,  ///< the stored inputs projected onto the box, their active set held
+  Interior,   ///< interior-point iterations from the stored inputs first (see the header)
 };
 
 struct BoxLqStats {
@@ -102,6 +128,7 @@ struct BoxLqStats {
   /// Stage factorisations of the Riccati recursion (the dominant cost: a step re-factorises
   /// the stages from the last one whose free set changed back to stage 0).
   int factorisations = 0;
+  int interior_iterations = 0;  ///< with BoxLqStart::Interior (their factorisations count above)
   double kkt_residual = std::numeric_limits<double>::infinity();  ///< as in BoxLqParams
   double cost = std::numeric_limits<double>::quiet_NaN();         ///< objective at the result
 };
@@ -163,6 +190,10 @@ class BoxLqSolver {
     hessian_inverse_.resize(n);
     gain_.resize(n);
     factor_mask_.resize(n);
+    for (auto* v : {&barrier_curvature_, &barrier_gradient_, &lower_multiplier_, &upper_multiplier_,
+                    &lower_multiplier_step_, &upper_multiplier_step_, &predictor_step_}) {
+      v->assign(n, Input::Zero());
+    }
     cost_to_go_[n] = problem_.q_terminal;
     factor_valid_from_ = problem_.horizon;
     a_.assign(n, StageMatrix<NX, NX>(problem_.a));
@@ -183,7 +214,8 @@ class BoxLqSolver {
   /// warm_start or shift_warm_start left), projected onto the box. Afterwards inputs(),
   /// states() and gradient() hold the result. Never throws, never allocates.
   /// The same linear terms q, r at every stage (the time-invariant problem's form).
-  Stats solve(const State& x0, const LinearCost& linear) noexcept {
+  Stats solve(const State& x0, const LinearCost& linear,
+              BoxLqStart start = BoxLqStart::WarmStart) noexcept {
     if (!linear.q.allFinite() || !linear.r.allFinite() || !linear.q_terminal.allFinite()) {
       Stats stats;
       stats.status = SolverStatus::NotFinite;
@@ -192,12 +224,12 @@ class BoxLqSolver {
     std::fill(q_linear_.begin(), q_linear_.end(), linear.q);
     std::fill(r_linear_.begin(), r_linear_.end(), linear.r);
     q_terminal_linear_ = linear.q_terminal;
-    return solve(x0);
+    return solve(x0, start);
   }
 
   /// Solves with the stage data and linear terms last given to set_stage() / set_terminal()
   /// (or the constructor's and the last LinearCost). Non-finite stage data give NotFinite.
-  Stats solve(const State& x0) noexcept {
+  Stats solve(const State& x0, BoxLqStart start = BoxLqStart::WarmStart) noexcept {
     Stats stats;
     if (bounds_crossed_) {
       stats.status = SolverStatus::Infeasible;
@@ -211,6 +243,14 @@ class BoxLqSolver {
     for (auto& u : inputs_) u = project(u.allFinite() ? u : Input::Zero());
     rollout(x0);
     evaluate_gradient();
+    if (start == BoxLqStart::Interior) {
+      const bool finite = interior_phase(x0, stats.interior_iterations);
+      stats.factorisations = stage_factorisations_;
+      if (!finite) {
+        stats.status = SolverStatus::NotFinite;
+        return stats;
+      }
+    }
 
     // The working set starts as every component on a bound, so a warm start brings its
     // active set with it; the first face minimiser releases those whose multipliers have the
@@ -413,6 +453,12 @@ class BoxLqSolver {
     }
     if (params_.max_iterations < 1) {
       throw std::invalid_argument("box_lq: max_iterations must be >= 1");
+    }
+    if (!(params_.interior_tolerance > 0.0) || !std::isfinite(params_.interior_tolerance)) {
+      throw std::invalid_argument("box_lq: interior_tolerance must be finite and > 0");
+    }
+    if (params_.max_interior_iterations < 1) {
+      throw std::invalid_argument("box_lq: max_interior_iterations must be >= 1");
     }
   }
 
@@ -715,6 +761,7 @@ class BoxLqSolver {
     const StateMatrix pa_transposed = a.left_multiplied(p_next).transpose();  // A'P
     InputWeight h = r_[k] + b.transpose_multiplied(pb);
     h.diagonal().array() += proximal_weight_;
+    h.diagonal() += barrier_curvature_[k];  // zero outside the interior start
     InputMatrix g_transposed = s_[k].transpose() + b.left_multiplied(pa_transposed);  // G'
     const Mask mask = free_mask_[k];
 
@@ -763,7 +810,8 @@ class BoxLqSolver {
     const std::size_t n = inputs_.size();
     State cost_to_go_linear = terminal_stage_term_;  // p_{k+1}
     for (std::size_t k = n; k-- > 0;) {
-      Input e = input_stage_term_[k] + b_[k].transpose_times(cost_to_go_linear);
+      Input e = input_stage_term_[k] + barrier_gradient_[k] +  // zero outside the interior start
+                b_[k].transpose_times(cost_to_go_linear);
       for (int i = 0; i < NU; ++i) {
         if (!is_free(free_mask_[k], i)) e(i) = 0.0;
       }
@@ -778,6 +826,198 @@ class BoxLqSolver {
       const State next = a_[k].times(state_step) + b_[k].times(step_[k]);
       state_step = next;
     }
+  }
+
+  // The interior start (see the header): Mehrotra predictor-corrector iterations on
+  //   grad f(u) - z_lo + z_hi = 0,  (u - u_min) z_lo = mu,  (u_max - u) z_hi = mu,
+  // with s_lo = u - u_min, s_hi = u_max - u > 0 and z >= 0 for each finite bound. Eliminating
+  // dz, the step solves the LQ problem (H + diag(z_lo/s_lo + z_hi/s_hi)) du = -(grad f - t_lo/s_lo
+  // + t_hi/s_hi), with t = sigma mu (corrector: minus the predictor's ds dz), which is
+  // factorise() with the barrier curvature and newton_step() with the barrier gradient. Ends
+  // with inputs_ strictly inside or snapped onto bounds, the barrier terms zero, and states_,
+  // gradient_ at inputs_. false: a factorisation failed (not convex on the box's interior) or
+  // a value is not finite. Components with u_min = u_max stay fixed and out of the barrier.
+  bool interior_phase(const State& x0, int& iterations) {
+    const std::size_t n = inputs_.size();
+    const Input& lo = problem_.u_min;
+    const Input& hi = problem_.u_max;
+    Mask fixed = 0;
+    Mask has_lower = 0, has_upper = 0;
+    for (int i = 0; i < NU; ++i) {
+      if (lo(i) == hi(i)) {
+        fixed |= Mask{1} << i;
+        continue;
+      }
+      if (std::isfinite(lo(i))) has_lower |= Mask{1} << i;
+      if (std::isfinite(hi(i))) has_upper |= Mask{1} << i;
+    }
+    const int barriers = static_cast<int>(n) * (std::popcount(has_lower) + std::popcount(has_upper));
+    iterations = 0;
+    if (barriers == 0) return true;  // nothing to find: the active-set phase takes one step
+    const Mask all = NU == 32 ? ~Mask{0} : (Mask{1} << NU) - 1;
+    for (auto& mask : free_mask_) mask = all & ~fixed;
+    auto lower = [&](int i) { return is_free(has_lower, i); };
+    auto upper = [&](int i) { return is_free(has_upper, i); };
+
+    // Start strictly inside (1% of the box's width from a bound, or 0.01 for a one-sided one),
+    // with multipliers that match the gradient's sign plus a complementarity of mu0 each.
+    constexpr double kStartComplementarity = 1e-2;
+    for (std::size_t k = 0; k < n; ++k) {
+      for (int i = 0; i < NU; ++i) {
+        const double width = hi(i) - lo(i);
+        const double inset = std::isfinite(width) ? 1e-2 * width : 1e-2;
+        double& u = inputs_[k](i);
+        if (lower(i)) u = std::max(u, lo(i) + inset);
+        if (upper(i)) u = std::min(u, hi(i) - inset);
+      }
+    }
+    rollout(x0);
+    evaluate_gradient();
+    for (std::size_t k = 0; k < n; ++k) {
+      for (int i = 0; i < NU; ++i) {
+        const double u = inputs_[k](i), g = gradient_[k](i);
+        lower_multiplier_[k](i) = lower(i) ? std::max(g, 0.0) + kStartComplementarity / (u - lo(i)) : 0.0;
+        upper_multiplier_[k](i) = upper(i) ? std::max(-g, 0.0) + kStartComplementarity / (hi(i) - u) : 0.0;
+      }
+    }
+    // The longest step in (0, 1] keeping s and z >= 0 along (du, dz_lo, dz_hi).
+    auto step_bound = [&](const std::vector<Input>& du) {
+      double alpha = 1.0;
+      for (std::size_t k = 0; k < n; ++k) {
+        for (int i = 0; i < NU; ++i) {
+          const double u = inputs_[k](i), d = du[k](i);
+          if (lower(i)) {
+            if (d < 0.0) alpha = std::min(alpha, (lo(i) - u) / d);
+            const double dz = lower_multiplier_step_[k](i);
+            if (dz < 0.0) alpha = std::min(alpha, -lower_multiplier_[k](i) / dz);
+          }
+          if (upper(i)) {
+            if (d > 0.0) alpha = std::min(alpha, (hi(i) - u) / d);
+            const double dz = upper_multiplier_step_[k](i);
+            if (dz < 0.0) alpha = std::min(alpha, -upper_multiplier_[k](i) / dz);
+          }
+        }
+      }
+      return alpha;
+    };
+    // dz from du and the complementarity targets t_lo, t_hi (per component).
+    auto multiplier_steps = [&](const std::vector<Input>& du, double target,
+                                const std::vector<Input>* predictor) {
+      for (std::size_t k = 0; k < n; ++k) {
+        for (int i = 0; i < NU; ++i) {
+          const double u = inputs_[k](i), d = du[k](i);
+          double& dz_lo = lower_multiplier_step_[k](i);
+          double& dz_hi = upper_multiplier_step_[k](i);
+          if (lower(i)) {
+            const double s = u - lo(i), z = lower_multiplier_[k](i);
+            const double t = target - (predictor ? (*predictor)[k](i) * dz_lo : 0.0);
+            dz_lo = (t - s * z - z * d) / s;
+          }
+          if (upper(i)) {
+            const double s = hi(i) - u, z = upper_multiplier_[k](i);
+            const double t = target + (predictor ? (*predictor)[k](i) * dz_hi : 0.0);
+            dz_hi = (t - s * z + z * d) / s;
+          }
+        }
+      }
+    };
+
+    for (; iterations < params_.max_interior_iterations; ++iterations) {
+      double complementarity = 0.0, stationarity = 0.0;
+      for (std::size_t k = 0; k < n; ++k) {
+        for (int i = 0; i < NU; ++i) {
+          if (is_free(fixed, i)) continue;
+          const double u = inputs_[k](i);
+          double r = gradient_[k](i);
+          if (lower(i)) {
+            complementarity += (u - lo(i)) * lower_multiplier_[k](i);
+            r -= lower_multiplier_[k](i);
+          }
+          if (upper(i)) {
+            complementarity += (hi(i) - u) * upper_multiplier_[k](i);
+            r += upper_multiplier_[k](i);
+          }
+          stationarity = std::max(stationarity, std::abs(r));
+        }
+      }
+      const double mu = complementarity / barriers;
+      if (!std::isfinite(mu) || !std::isfinite(stationarity)) return false;
+      if (mu <= params_.interior_tolerance && stationarity <= 1e2 * params_.interior_tolerance) break;
+
+      for (std::size_t k = 0; k < n; ++k) {
+        for (int i = 0; i < NU; ++i) {
+          const double u = inputs_[k](i);
+          double curvature = 0.0;
+          if (lower(i)) curvature += lower_multiplier_[k](i) / (u - lo(i));
+          if (upper(i)) curvature += upper_multiplier_[k](i) / (hi(i) - u);
+          barrier_curvature_[k](i) = curvature;
+        }
+        barrier_gradient_[k].setZero();
+      }
+      factor_valid_from_ = problem_.horizon;  // the curvature changed at every stage
+      if (!factorise()) return false;
+      // Predictor (t = 0), then sigma = (mu_aff / mu)^3 and the corrector on the same factors.
+      newton_step();
+      predictor_step_.swap(step_);
+      multiplier_steps(predictor_step_, 0.0, nullptr);
+      const double alpha_affine = step_bound(predictor_step_);
+      double complementarity_affine = 0.0;
+      for (std::size_t k = 0; k < n; ++k) {
+        for (int i = 0; i < NU; ++i) {
+          const double u = inputs_[k](i) + alpha_affine * predictor_step_[k](i);
+          if (lower(i)) {
+            complementarity_affine +=
+                (u - lo(i)) * (lower_multiplier_[k](i) + alpha_affine * lower_multiplier_step_[k](i));
+          }
+          if (upper(i)) {
+            complementarity_affine +=
+                (hi(i) - u) * (upper_multiplier_[k](i) + alpha_affine * upper_multiplier_step_[k](i));
+          }
+        }
+      }
+      const double sigma = std::pow(std::min(1.0, complementarity_affine / barriers / mu), 3);
+      const double target = sigma * mu;
+      for (std::size_t k = 0; k < n; ++k) {
+        for (int i = 0; i < NU; ++i) {
+          const double u = inputs_[k](i), d = predictor_step_[k](i);
+          double g = 0.0;
+          if (lower(i)) g -= (target - d * lower_multiplier_step_[k](i)) / (u - lo(i));
+          if (upper(i)) g += (target + d * upper_multiplier_step_[k](i)) / (hi(i) - u);
+          barrier_gradient_[k](i) = g;
+        }
+      }
+      newton_step();
+      multiplier_steps(step_, target, &predictor_step_);
+      const double alpha = std::min(1.0, 0.995 * step_bound(step_));
+      if (!std::isfinite(alpha)) return false;
+      for (std::size_t k = 0; k < n; ++k) {
+        inputs_[k] += alpha * step_[k];
+        lower_multiplier_[k] += alpha * lower_multiplier_step_[k];
+        upper_multiplier_[k] += alpha * upper_multiplier_step_[k];
+        for (int i = 0; i < NU; ++i) {  // strictly inside, against rounding
+          double& u = inputs_[k](i);
+          if (lower(i)) u = std::max(u, std::nextafter(lo(i), std::numeric_limits<double>::infinity()));
+          if (upper(i)) u = std::min(u, std::nextafter(hi(i), -std::numeric_limits<double>::infinity()));
+        }
+      }
+      rollout(x0);
+      evaluate_gradient();
+    }
+    // Hand over: a component whose multiplier exceeds its distance to the bound goes onto it.
+    for (std::size_t k = 0; k < n; ++k) {
+      barrier_curvature_[k].setZero();
+      barrier_gradient_[k].setZero();
+      for (int i = 0; i < NU; ++i) {
+        double& u = inputs_[k](i);
+        if (lower(i) && lower_multiplier_[k](i) > u - lo(i)) u = lo(i);
+        if (upper(i) && upper_multiplier_[k](i) > hi(i) - u) u = hi(i);
+      }
+      if (!inputs_[k].allFinite()) return false;
+    }
+    factor_valid_from_ = problem_.horizon;
+    rollout(x0);
+    evaluate_gradient();
+    return true;
   }
 
   double cost() const {
@@ -838,6 +1078,17 @@ class BoxLqSolver {
   std::vector<Mask> factor_mask_;             // N
   int factor_valid_from_ = 0;
   int stage_factorisations_ = 0;  // in this solve (BoxLqStats::factorisations)
+
+  // The interior start's workspace (N each): the barrier's curvature z/s and gradient term,
+  // added to the LQ problem only during it (zero otherwise); the bound multipliers, their
+  // steps, and the predictor's input step.
+  std::vector<Input> barrier_curvature_;
+  std::vector<Input> barrier_gradient_;
+  std::vector<Input> lower_multiplier_;
+  std::vector<Input> upper_multiplier_;
+  std::vector<Input> lower_multiplier_step_;
+  std::vector<Input> upper_multiplier_step_;
+  std::vector<Input> predictor_step_;
 };
 
 // The double integrator's instance is compiled once, in src/solver/box_lq.cpp.

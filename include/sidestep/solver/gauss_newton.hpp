@@ -53,6 +53,22 @@
 // the mean number of QPs per step fell from 6.6 / 12.5 / 24.6 to 3.0 / 6.2 / 8.0 at
 // N = 10 / 20 / 40, and the median step time at N = 20 from 0.40 to 0.28 ms.
 //
+// Optionally (GaussNewtonParams::interior_first_qp), the Gauss-Newton QP that follows a
+// non-convex first Newton QP, the one that moves furthest from the warm start (the shifted
+// plan, against a new state), starts with interior-point iterations (BoxLqStart::Interior,
+// about 10 full Riccati sweeps) that find most of its active set; the active-set method then
+// finishes at the same exact minimiser, so the iterates do not change. With the seed's zero
+// input weight the plan after arrival is bang-bang, and a long horizon's QP then has many
+// bounds to change, each a re-factorisation from the changed stage back to stage 0; in flight
+// there are few, and the interior iterations cost more than they save. Measured
+// (build/bench/bench_nmpc, BM_Replay, median per step, on and off, one run each on this
+// 2-core VM, 2026-12-14): N = 40 static 0.54 against 0.58 ms (after arrival 0.57 against
+// 0.67), 16 spheres 0.52 against 0.64, dynamic 0.62 against 0.78; but N = 20 static 0.24
+// against 0.20 ms (in flight 0.12 against 0.08), N = 14 0.11 against 0.083, N = 10 0.059
+// against 0.037; dynamic N = 20 0.23 against 0.25. p99 fell at N = 20 and 40 (static 0.55
+// against 0.75 and 1.66 against 2.11 ms) and rose at N = 10 and 14. Hence off by default; a
+// controller with N >= 40 may turn it on.
+//
 // Stopping: ||u - P(u - grad psi)||_inf <= tolerance (the projected-gradient residual, the
 // KKT stationarity residual of the box-constrained problem), the iteration budget or the
 // clock. Statistics are returned in a PanocStats (iterations, residual, cost, elapsed,
@@ -91,6 +107,10 @@ struct GaussNewtonParams {
   double acceptance = 1e-3;
   /// Active-set steps per QP (>= 1).
   int max_qp_iterations = 50;
+  /// Start the Gauss-Newton QP that follows a non-convex first Newton QP of a solve with
+  /// interior-point iterations (BoxLqStart::Interior). Off by default: it pays at long
+  /// horizons and costs at short ones (the header has the measurements).
+  bool interior_first_qp = false;
 };
 
 /// Throws std::invalid_argument naming the first bad field.
@@ -185,6 +205,7 @@ class GaussNewtonSolver {
     // iterate); tried_gauss_newton: it was tried at this iterate already.
     bool gauss_newton = false;
     bool tried_gauss_newton = false;
+    BoxLqStart qp_start = BoxLqStart::WarmStart;  // the next QP's
     for (;;) {
       stats.cost = psi;
       if (!std::isfinite(psi) || !gradient_.allFinite()) return finish(SolverStatus::NotFinite);
@@ -198,7 +219,8 @@ class GaussNewtonSolver {
       const std::span<const Input> start_inputs = as_inputs(z);
       qp_.set_proximal(damping_, start_inputs);
       qp_.warm_start(start_inputs);
-      const BoxLqStats qp_stats = qp_.solve(x0);
+      const BoxLqStats qp_stats = qp_.solve(x0, qp_start);
+      qp_start = BoxLqStart::WarmStart;
       ++stats.iterations;
       if (qp_stats.status != SolverStatus::NotFinite && !convex_seen && !gauss_newton) {
         convex_seen = true;
@@ -216,6 +238,7 @@ class GaussNewtonSolver {
           // Nothing was evaluated since the model at z: psi and the gradient stand.
           gauss_newton = tried_gauss_newton = true;
           problem.rewrite_model(z, y, rho, qp_, ModelCurvature::GaussNewton);
+          if (params_.interior_first_qp && stats.iterations == 1) qp_start = BoxLqStart::Interior;
           continue;
         }
         damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
