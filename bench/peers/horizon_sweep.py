@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import math
 import os
 import subprocess
 import sys
@@ -145,8 +144,9 @@ def main() -> None:
             row[solver]["growth"] = growth(row[solver]["median_ms"],
                                            previous[solver]["median_ms"] if previous else None)
         row["ipopt_over_sidestep"] = row["ipopt"]["median_ms"] / row["sidestep"]["median_ms"]
-        row["cost_gap_percent"] = (100.0 * (row["sidestep"]["mean_cost"] - row["ipopt"]["mean_cost"])
-                                   / abs(row["ipopt"]["mean_cost"]))
+        gap = row["sidestep"]["mean_cost"] - row["ipopt"]["mean_cost"]
+        reference = abs(row["ipopt"]["mean_cost"])
+        row["cost_gap_percent"] = 100.0 * gap / reference if reference > 0.0 else 0.0 if gap == 0.0 else None
         previous = row
 
     print(f"{args.case}: the same {rows[0]['steps']} states at every N "
@@ -158,7 +158,8 @@ def main() -> None:
         print(f"{row['N']:>4} {s['median_ms']:>9.3f} {s['p99_ms']:>8.3f} {format_growth(s['growth'])} "
               f"{s['mean_iterations']:>6.2f} {i['median_ms']:>8.3f} {format_growth(i['growth'])} "
               f"{i['mean_iterations']:>6.2f} {row['ipopt_over_sidestep']:>6.1f}x "
-              f"{row['cost_gap_percent']:>+13.4f}%")
+              + (f"{row['cost_gap_percent']:>+13.4f}%" if row["cost_gap_percent"] is not None
+                 else f"{'-':>14}"))
     doc = {"case": args.case, "repeats": args.repeats, "ipopt_settings": settings, "rows": rows}
     tmp = out.with_name(out.name + ".tmp")
     tmp.write_text(json.dumps(doc, indent=2) + "\n")

@@ -99,7 +99,7 @@ TEST(BoxLq, InteriorStartReachesTheSameMinimiserOnRandomInstances) {
   check_random_instances<8, 4>(4, 60, summary, BoxLqStart::Interior);
   EXPECT_EQ(summary.instances, 460);
   EXPECT_GE(summary.interior_iterations, summary.instances);  // at least one each, on average
-  EXPECT_LE(summary.worst_difference, 1e-6);
+  EXPECT_LE(summary.worst_difference, 1e-9);
   // The interior-point phase finds most of the active set: the active-set phase after it
   // takes at most half the iterations the default start (the cold start P(0)) takes (measured:
   // 419 against 1384, after 3261 interior-point iterations).
@@ -112,19 +112,42 @@ TEST(BoxLq, InteriorStartReachesTheSameMinimiserOnRandomInstances) {
 }
 
 // A stage whose curvature is negative (as a Newton model can be): the interior start reports
-// NotFinite, as the active-set method does, and neither throws.
-TEST(BoxLq, InteriorStartOnANonConvexStageReturnsNotFinite) {
+// NotFinite from its own phase (the active-set phase, which computes a finite residual first,
+// does not run), neither throws, and the solver is clean afterwards: with the convex stages
+// set back, a warm-started solve gives a fresh solver's result.
+TEST(BoxLq, InteriorStartOnANonConvexStageReturnsNotFiniteAndLeavesNothingBehind) {
+  using Solver = BoxLqSolver<4, 2>;
   std::mt19937 rng(11);
   const Instance<4, 2> in = random_instance<4, 2>(rng, 6);
-  BoxLqSolver<4, 2> solver(in.problem);
-  BoxLqSolver<4, 2>::StateMatrix q = -10.0 * BoxLqSolver<4, 2>::StateMatrix::Identity();
-  for (int k = 0; k < 6; ++k) {
-    solver.set_stage(k, in.problem.a, in.problem.b, BoxLqSolver<4, 2>::State::Zero(), q,
-                     BoxLqSolver<4, 2>::GainMatrix::Zero(), -1.0 * in.problem.r, in.linear.q,
-                     in.linear.r);
+  bool bounded = false;  // the interior phase needs a finite bound to run
+  for (int i = 0; i < 2; ++i) {
+    bounded = bounded || (in.problem.u_min(i) != in.problem.u_max(i) &&
+                          (std::isfinite(in.problem.u_min(i)) || std::isfinite(in.problem.u_max(i))));
   }
-  EXPECT_EQ(solver.solve(in.x0, BoxLqStart::Interior).status, SolverStatus::NotFinite);
-  EXPECT_EQ(solver.solve(in.x0).status, SolverStatus::NotFinite);
+  ASSERT_TRUE(bounded);
+  Solver solver(in.problem);
+  const Solver::StateMatrix q = -10.0 * Solver::StateMatrix::Identity();
+  auto set_stages = [&](const Solver::StateMatrix& stage_q, const Solver::InputWeight& r) {
+    for (int k = 0; k < 6; ++k) {
+      solver.set_stage(k, in.problem.a, in.problem.b, Solver::State::Zero(), stage_q,
+                       Solver::GainMatrix::Zero(), r, in.linear.q, in.linear.r);
+    }
+  };
+  set_stages(q, -1.0 * in.problem.r);
+  const BoxLqStats failed = solver.solve(in.x0, BoxLqStart::Interior);
+  EXPECT_EQ(failed.status, SolverStatus::NotFinite);
+  EXPECT_TRUE(std::isinf(failed.kkt_residual));
+  EXPECT_GE(failed.factorisations, 1);
+  set_stages(in.problem.q, in.problem.r);
+  solver.set_terminal(in.problem.q_terminal, in.linear.q_terminal);
+  solver.warm_start({});
+  const BoxLqStats again = solver.solve(in.x0);
+  Solver fresh(in.problem);
+  ASSERT_EQ(fresh.solve(in.x0, in.linear).status, SolverStatus::Converged);
+  ASSERT_EQ(again.status, SolverStatus::Converged);
+  for (std::size_t k = 0; k < fresh.inputs().size(); ++k) {
+    EXPECT_LE((solver.inputs()[k] - fresh.inputs()[k]).lpNorm<Eigen::Infinity>(), 1e-9) << k;
+  }
 }
 
 // Strongly unstable A (spectral radius 1.3..1.9) over up to 25 stages: the condensed

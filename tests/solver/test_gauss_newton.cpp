@@ -254,23 +254,39 @@ TEST(GaussNewton, TheInteriorStartOfTheFirstGaussNewtonQpChangesNoIterate) {
     with.interior_first_qp = true;
     ASSERT_FALSE(without.interior_first_qp);  // the default
     Solver solver_with(kHorizon, with), solver_without(kHorizon, without);
-    const ModelRecorder recorder{problem, solver_with, {}};
+    const ModelRecorder recorder_with{problem, solver_with, {}};
+    const ModelRecorder recorder_without{problem, solver_without, {}};
     Eigen::VectorXd z_with = hover_plan(problem), z_without = hover_plan(problem);
     const Eigen::VectorXd y(0);
     const PanocLimits limits{1e-8, 500, 10.0};
-    const PanocStats a = solver_with.solve(recorder, y, 1.0, z_with, limits);
-    const PanocStats b = solver_without.solve(problem, y, 1.0, z_without, limits);
+    const PanocStats a = solver_with.solve(recorder_with, y, 1.0, z_with, limits);
+    const PanocStats b = solver_without.solve(recorder_without, y, 1.0, z_without, limits);
     ASSERT_EQ(a.status, SolverStatus::Converged) << "trial " << trial;
     ASSERT_EQ(b.status, SolverStatus::Converged) << "trial " << trial;
     EXPECT_EQ(a.iterations, b.iterations) << "trial " << trial;
     EXPECT_LE((z_with - z_without).lpNorm<Eigen::Infinity>(), 1e-8) << "trial " << trial;
-    // The interior start was used when the first model was Newton's and the second
-    // Gauss-Newton's at the same point (the first QP was not convex).
-    const auto& calls = recorder.calls;
-    if (calls.size() >= 2 && calls[0].curvature == ModelCurvature::Newton &&
-        calls[1].curvature == ModelCurvature::GaussNewton) {
-      ++interior_starts;
+    // The same models at the same iterates with the same damping.
+    const auto& calls = recorder_with.calls;
+    ASSERT_EQ(calls.size(), recorder_without.calls.size()) << "trial " << trial;
+    for (std::size_t i = 0; i < calls.size(); ++i) {
+      EXPECT_EQ(calls[i].curvature, recorder_without.calls[i].curvature) << trial << " " << i;
+      // (The damping follows the ratio of actual to predicted decrease, which differs in
+      // the last digits.)
+      EXPECT_NEAR(calls[i].damping, recorder_without.calls[i].damping,
+                  1e-6 * recorder_without.calls[i].damping)
+          << trial << " " << i;
+      EXPECT_LE((calls[i].z - recorder_without.calls[i].z).lpNorm<Eigen::Infinity>(), 1e-9)
+          << trial << " " << i;
     }
+    // The interior start ran exactly when the first model was Newton's and the second
+    // Gauss-Newton's at the same point (the first QP was not convex), and never without the
+    // option.
+    const bool first_not_convex = calls.size() >= 2 &&
+                                  calls[0].curvature == ModelCurvature::Newton &&
+                                  calls[1].curvature == ModelCurvature::GaussNewton;
+    EXPECT_EQ(solver_with.interior_qps(), first_not_convex ? 1 : 0) << "trial " << trial;
+    EXPECT_EQ(solver_without.interior_qps(), 0) << "trial " << trial;
+    interior_starts += solver_with.interior_qps();
   }
   EXPECT_GT(interior_starts, 0) << "no case started with a non-convex Newton QP";
   RecordProperty("interior_starts", interior_starts);

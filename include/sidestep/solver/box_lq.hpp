@@ -54,9 +54,10 @@
 // there, so the result is the same exact minimiser. Why: the active-set method re-factorises
 // from the changed stage back to stage 0 at every change of the held set, so a QP whose warm
 // start has many bounds wrong costs many sweeps; the interior-point iterations find most of
-// the active set at a fixed ~10 sweeps. The NMPC's Gauss-Newton solver uses it for the
-// Gauss-Newton QP that follows a non-convex first Newton QP of a solve, the one that moves
-// furthest from the warm start (solver/gauss_newton.hpp, with the measurements). The starting complementarity is 1e-2, in
+// the active set in typically 7-10 iterations (at most max_interior_iterations). The NMPC's
+// Gauss-Newton solver can use it (GaussNewtonParams::interior_first_qp, off by default) for
+// the Gauss-Newton QP that follows a non-convex first Newton QP of a solve, the one that
+// moves furthest from the warm start (solver/gauss_newton.hpp, with the measurements). The starting complementarity is 1e-2, in
 // units of the cost: a badly scaled problem only takes more of the bounded iterations, the
 // active-set phase still ends at the exact minimiser.
 //
@@ -245,7 +246,17 @@ class BoxLqSolver {
     evaluate_gradient();
     if (start == BoxLqStart::Interior) {
       const bool finite = interior_phase(x0, stats.interior_iterations);
+      // On every exit, success or not: no barrier terms, no factors cached with them.
+      for (std::size_t k = 0; k < inputs_.size(); ++k) {
+        barrier_curvature_[k].setZero();
+        barrier_gradient_[k].setZero();
+      }
+      factor_valid_from_ = problem_.horizon;
       stats.factorisations = stage_factorisations_;
+      if (finite) {
+        rollout(x0);
+        evaluate_gradient();
+      }
       if (!finite) {
         stats.status = SolverStatus::NotFinite;
         return stats;
@@ -834,9 +845,12 @@ class BoxLqSolver {
   // dz, the step solves the LQ problem (H + diag(z_lo/s_lo + z_hi/s_hi)) du = -(grad f - t_lo/s_lo
   // + t_hi/s_hi), with t = sigma mu (corrector: minus the predictor's ds dz), which is
   // factorise() with the barrier curvature and newton_step() with the barrier gradient. Ends
-  // with inputs_ strictly inside or snapped onto bounds, the barrier terms zero, and states_,
-  // gradient_ at inputs_. false: a factorisation failed (not convex on the box's interior) or
-  // a value is not finite. Components with u_min = u_max stay fixed and out of the barrier.
+  // with inputs_ strictly inside or snapped onto bounds; solve() then zeroes the barrier
+  // terms, drops the cached factors (on every exit) and evaluates states_ and gradient_.
+  // false: a factorisation failed (not convex on the box's interior) or a value is not
+  // finite. Components with u_min = u_max stay fixed and out of the barrier. A box too narrow
+  // (or too far from 0) to start strictly inside ends the phase at once: the active-set
+  // phase then starts from the stored inputs.
   bool interior_phase(const State& x0, int& iterations) {
     const std::size_t n = inputs_.size();
     const Input& lo = problem_.u_min;
@@ -854,7 +868,7 @@ class BoxLqSolver {
     const int barriers = static_cast<int>(n) * (std::popcount(has_lower) + std::popcount(has_upper));
     iterations = 0;
     if (barriers == 0) return true;  // nothing to find: the active-set phase takes one step
-    const Mask all = NU == 32 ? ~Mask{0} : (Mask{1} << NU) - 1;
+    const Mask all = ~Mask{0} >> (32 - NU);
     for (auto& mask : free_mask_) mask = all & ~fixed;
     auto lower = [&](int i) { return is_free(has_lower, i); };
     auto upper = [&](int i) { return is_free(has_upper, i); };
@@ -869,6 +883,7 @@ class BoxLqSolver {
         double& u = inputs_[k](i);
         if (lower(i)) u = std::max(u, lo(i) + inset);
         if (upper(i)) u = std::min(u, hi(i) - inset);
+        if ((lower(i) && !(u > lo(i))) || (upper(i) && !(u < hi(i)))) return true;
       }
     }
     rollout(x0);
@@ -937,7 +952,7 @@ class BoxLqSolver {
             complementarity += (hi(i) - u) * upper_multiplier_[k](i);
             r += upper_multiplier_[k](i);
           }
-          stationarity = std::max(stationarity, std::abs(r));
+          if (!(std::abs(r) <= stationarity)) stationarity = std::abs(r);  // NaN sticks
         }
       }
       const double mu = complementarity / barriers;
@@ -958,6 +973,9 @@ class BoxLqSolver {
       if (!factorise()) return false;
       // Predictor (t = 0), then sigma = (mu_aff / mu)^3 and the corrector on the same factors.
       newton_step();
+      for (const Input& d : step_) {
+        if (!d.allFinite()) return false;
+      }
       predictor_step_.swap(step_);
       multiplier_steps(predictor_step_, 0.0, nullptr);
       const double alpha_affine = step_bound(predictor_step_);
@@ -988,8 +1006,13 @@ class BoxLqSolver {
       }
       newton_step();
       multiplier_steps(step_, target, &predictor_step_);
-      const double alpha = std::min(1.0, 0.995 * step_bound(step_));
-      if (!std::isfinite(alpha)) return false;
+      for (std::size_t k = 0; k < n; ++k) {
+        if (!step_[k].allFinite() || !lower_multiplier_step_[k].allFinite() ||
+            !upper_multiplier_step_[k].allFinite()) {
+          return false;
+        }
+      }
+      const double alpha = 0.995 * step_bound(step_);  // step_bound <= 1
       for (std::size_t k = 0; k < n; ++k) {
         inputs_[k] += alpha * step_[k];
         lower_multiplier_[k] += alpha * lower_multiplier_step_[k];
@@ -1004,9 +1027,9 @@ class BoxLqSolver {
       evaluate_gradient();
     }
     // Hand over: a component whose multiplier exceeds its distance to the bound goes onto it.
+    // (The rule compares a multiplier with a distance, so it depends on the inputs' scaling;
+    // a wrong guess costs active-set iterations, not accuracy.)
     for (std::size_t k = 0; k < n; ++k) {
-      barrier_curvature_[k].setZero();
-      barrier_gradient_[k].setZero();
       for (int i = 0; i < NU; ++i) {
         double& u = inputs_[k](i);
         if (lower(i) && lower_multiplier_[k](i) > u - lo(i)) u = lo(i);
@@ -1014,9 +1037,6 @@ class BoxLqSolver {
       }
       if (!inputs_[k].allFinite()) return false;
     }
-    factor_valid_from_ = problem_.horizon;
-    rollout(x0);
-    evaluate_gradient();
     return true;
   }
 

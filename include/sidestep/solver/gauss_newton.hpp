@@ -57,15 +57,18 @@
 // non-convex first Newton QP, the one that moves furthest from the warm start (the shifted
 // plan, against a new state), starts with interior-point iterations (BoxLqStart::Interior,
 // about 10 full Riccati sweeps) that find most of its active set; the active-set method then
-// finishes at the same exact minimiser, so the iterates do not change. With the seed's zero
+// finishes at the same exact minimiser, so the iterates do not change (to the QP's tolerance,
+// when the QP converges within max_qp_iterations). With the seed's zero
 // input weight the plan after arrival is bang-bang, and a long horizon's QP then has many
 // bounds to change, each a re-factorisation from the changed stage back to stage 0; in flight
 // there are few, and the interior iterations cost more than they save. Measured
-// (build/bench/bench_nmpc, BM_Replay, median per step, on and off, one run each on this
-// 2-core VM, 2026-12-14): N = 40 static 0.54 against 0.58 ms (after arrival 0.57 against
-// 0.67), 16 spheres 0.52 against 0.64, dynamic 0.62 against 0.78; but N = 20 static 0.24
-// against 0.20 ms (in flight 0.12 against 0.08), N = 14 0.11 against 0.083, N = 10 0.059
-// against 0.037; dynamic N = 20 0.23 against 0.25. p99 fell at N = 20 and 40 (static 0.55
+// (build/bench/bench_nmpc, median per step, one run with the default flipped to on and one
+// with it off, this 2-core VM, 2026-12-14): at N = 40, static 0.54 against 0.58 ms (after
+// arrival 0.57 against 0.67), 4 spheres 0.59 against 0.60, 16 spheres 0.52 against 0.64,
+// dynamic 0.62 against 0.78; but static N = 20 0.24 against 0.20 ms (in flight 0.12 against
+// 0.08), 4 and 16 spheres at N = 20 0.22 and 0.27 against 0.18 and 0.20, N = 14 0.11 against
+// 0.083, N = 10 0.059 against 0.037 (16 spheres: 0.067 against 0.027); dynamic N = 20 0.23
+// against 0.25. p99 fell at N = 20 and 40 (static 0.55
 // against 0.75 and 1.66 against 2.11 ms) and rose at N = 10 and 14. Hence off by default; a
 // controller with N >= 40 may turn it on.
 //
@@ -219,6 +222,7 @@ class GaussNewtonSolver {
       const std::span<const Input> start_inputs = as_inputs(z);
       qp_.set_proximal(damping_, start_inputs);
       qp_.warm_start(start_inputs);
+      if (qp_start == BoxLqStart::Interior) ++interior_qps_;
       const BoxLqStats qp_stats = qp_.solve(x0, qp_start);
       qp_start = BoxLqStart::WarmStart;
       ++stats.iterations;
@@ -300,6 +304,8 @@ class GaussNewtonSolver {
     start_damping_ = 0.0;
   }
   double damping() const { return damping_; }
+  /// QPs started with BoxLqStart::Interior since construction (interior_first_qp).
+  int interior_qps() const noexcept { return interior_qps_; }
 
   /// The gradient at the returned z (valid after a solve that did not end Infeasible).
   const Eigen::VectorXd& gradient() const { return gradient_; }
@@ -360,6 +366,7 @@ class GaussNewtonSolver {
   Eigen::VectorXd trial_;      // n: z + d = u*
   double damping_ = 0.0;       // lm, kept between solves (reset() forgets it)
   double start_damping_ = 0.0;  // the next solve starts at lm >= this
+  int interior_qps_ = 0;        // see interior_qps()
   std::vector<Input> warm_;     // N: z as stages, the QP's warm start
   std::vector<Input> steps_;    // N: d as stages
 };
