@@ -31,15 +31,29 @@ struct RandomSummary {
   int active_set_iterations = 0;            // summed, of the solves checked
   int reference_active_set_iterations = 0;  // summed, of the default start (Interior only)
   double worst_difference = 0.0;  // between the two starts' results (Interior only)
+  int lower_only_on_bound = 0;    // lower-only components (u_max = +inf) ending on u_min
 };
+
+// Which one-sided bounds the instances have: random_instance's upper-only ones, or each of
+// them turned into a lower-only one (u_min = -u_max, u_max = +inf).
+enum class OneSided { Upper, Lower };
 
 template <int NX, int NU>
 void check_random_instances(unsigned seed, int count, RandomSummary& summary,
-                            BoxLqStart start = BoxLqStart::WarmStart) {
+                            BoxLqStart start = BoxLqStart::WarmStart,
+                            OneSided one_sided = OneSided::Upper) {
   std::mt19937 rng(seed);
   std::uniform_int_distribution<int> horizon(1, 25);
   for (int trial = 0; trial < count; ++trial) {
-    const Instance<NX, NU> in = random_instance<NX, NU>(rng, horizon(rng));
+    Instance<NX, NU> in = random_instance<NX, NU>(rng, horizon(rng));
+    if (one_sided == OneSided::Lower) {
+      for (int i = 0; i < NU; ++i) {
+        if (in.problem.u_min(i) == -kInf && in.problem.u_max(i) < kInf) {
+          in.problem.u_min(i) = -in.problem.u_max(i);
+          in.problem.u_max(i) = kInf;
+        }
+      }
+    }
     BoxLqSolver<NX, NU> solver(in.problem);
     const BoxLqStats stats = solver.solve(in.x0, in.linear, start);
     if (start == BoxLqStart::Interior) {
@@ -70,6 +84,12 @@ void check_random_instances(unsigned seed, int count, RandomSummary& summary,
     summary.with_free_components += kkt.free > 0 ? 1 : 0;
     summary.worst_kkt = std::max(summary.worst_kkt, kkt.worst());
     summary.max_iterations = std::max(summary.max_iterations, stats.iterations);
+    for (const auto& u : solver.inputs()) {
+      for (int i = 0; i < NU; ++i) {
+        const double lo = in.problem.u_min(i);
+        if (lo > -kInf && in.problem.u_max(i) == kInf && u(i) == lo) ++summary.lower_only_on_bound;
+      }
+    }
   }
 }
 
@@ -109,6 +129,26 @@ TEST(BoxLq, InteriorStartReachesTheSameMinimiserOnRandomInstances) {
   RecordProperty("interior_iterations", summary.interior_iterations);
   RecordProperty("active_set_iterations", summary.active_set_iterations);
   RecordProperty("reference_active_set_iterations", summary.reference_active_set_iterations);
+}
+
+// Lower-only bounds (random_instance makes upper-only ones; here each is mirrored): both
+// starts satisfy the KKT conditions, the interior start ends at the default's minimiser, and
+// some of those bounds are active at the solution.
+TEST(BoxLq, LowerOnlyBoundsAreSolvedFromBothStarts) {
+  for (const BoxLqStart start : {BoxLqStart::WarmStart, BoxLqStart::Interior}) {
+    RandomSummary summary;
+    check_random_instances<6, 3>(5, 80, summary, start, OneSided::Lower);
+    check_random_instances<3, 1>(6, 80, summary, start, OneSided::Lower);
+    EXPECT_EQ(summary.instances, 160);
+    EXPECT_GT(summary.lower_only_on_bound, 0) << "no lower-only bound was active";
+    if (start == BoxLqStart::Interior) {
+      EXPECT_GE(summary.interior_iterations, summary.instances);
+      EXPECT_LE(summary.worst_difference, 1e-9);
+    }
+    RecordProperty(start == BoxLqStart::Interior ? "interior_lower_only_on_bound"
+                                                 : "warm_lower_only_on_bound",
+                   summary.lower_only_on_bound);
+  }
 }
 
 // A stage whose curvature is negative (as a Newton model can be): the interior start reports

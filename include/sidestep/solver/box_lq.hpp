@@ -55,11 +55,11 @@
 // from the changed stage back to stage 0 at every change of the held set, so a QP whose warm
 // start has many bounds wrong costs many sweeps; the interior-point iterations find most of
 // the active set in typically 7-10 iterations (at most max_interior_iterations). The NMPC's
-// Gauss-Newton solver can use it (GaussNewtonParams::interior_first_qp, off by default) for
+// Gauss-Newton solver uses it from N = 24 on (GaussNewtonParams::interior_start_horizon) for
 // the Gauss-Newton QP that follows a non-convex first Newton QP of a solve, the one that
-// moves furthest from the warm start (solver/gauss_newton.hpp, with the measurements). The starting complementarity is 1e-2, in
-// units of the cost: a badly scaled problem only takes more of the bounded iterations, the
-// active-set phase still ends at the exact minimiser.
+// moves furthest from the warm start (solver/gauss_newton.hpp, with the measurements). The
+// starting complementarity is 1e-2, in units of the cost: a badly scaled problem only takes
+// more of the bounded iterations, the active-set phase still ends at the exact minimiser.
 //
 // Structure: A_k and B_k are kept as StageMatrix (solver/stage_matrix.hpp), dense and as
 // their non-zero entries, so the Riccati products cost nnz column updates (the NMPC's 8 x 8
@@ -242,8 +242,6 @@ class BoxLqSolver {
     }
     stage_factorisations_ = 0;
     for (auto& u : inputs_) u = project(u.allFinite() ? u : Input::Zero());
-    rollout(x0);
-    evaluate_gradient();
     if (start == BoxLqStart::Interior) {
       const bool finite = interior_phase(x0, stats.interior_iterations);
       // On every exit, success or not: no barrier terms, no factors cached with them.
@@ -253,15 +251,13 @@ class BoxLqSolver {
       }
       factor_valid_from_ = problem_.horizon;
       stats.factorisations = stage_factorisations_;
-      if (finite) {
-        rollout(x0);
-        evaluate_gradient();
-      }
       if (!finite) {
         stats.status = SolverStatus::NotFinite;
         return stats;
       }
     }
+    rollout(x0);
+    evaluate_gradient();
 
     // The working set starts as every component on a bound, so a warm start brings its
     // active set with it; the first face minimiser releases those whose multipliers have the
@@ -478,7 +474,9 @@ class BoxLqSolver {
   template <class Matrix>
   static Matrix checked_weight(const Matrix& w, const char* name,
                                double* min_eigenvalue = nullptr) {
-    if (!w.allFinite()) throw std::invalid_argument(std::string("box_lq: ") + name + " must be finite");
+    if (!w.allFinite()) {
+      throw std::invalid_argument(std::string("box_lq: ") + name + " must be finite");
+    }
     const double scale = std::max(1.0, w.cwiseAbs().maxCoeff());
     if ((w - w.transpose()).cwiseAbs().maxCoeff() > 1e-12 * scale) {
       throw std::invalid_argument(std::string("box_lq: ") + name + " must be symmetric");
@@ -846,7 +844,8 @@ class BoxLqSolver {
   // + t_hi/s_hi), with t = sigma mu (corrector: minus the predictor's ds dz), which is
   // factorise() with the barrier curvature and newton_step() with the barrier gradient. Ends
   // with inputs_ strictly inside or snapped onto bounds; solve() then zeroes the barrier
-  // terms, drops the cached factors (on every exit) and evaluates states_ and gradient_.
+  // terms, drops the cached factors (on every exit) and evaluates states_ and gradient_
+  // (which this reads only after its own rollout).
   // false: a factorisation failed (not convex on the box's interior) or a value is not
   // finite. Components with u_min = u_max stay fixed and out of the barrier. A box too narrow
   // (or too far from 0) to start strictly inside ends the phase at once: the active-set
@@ -865,7 +864,8 @@ class BoxLqSolver {
       if (std::isfinite(lo(i))) has_lower |= Mask{1} << i;
       if (std::isfinite(hi(i))) has_upper |= Mask{1} << i;
     }
-    const int barriers = static_cast<int>(n) * (std::popcount(has_lower) + std::popcount(has_upper));
+    const int barriers =
+        static_cast<int>(n) * (std::popcount(has_lower) + std::popcount(has_upper));
     iterations = 0;
     if (barriers == 0) return true;  // nothing to find: the active-set phase takes one step
     const Mask all = ~Mask{0} >> (32 - NU);
@@ -891,8 +891,10 @@ class BoxLqSolver {
     for (std::size_t k = 0; k < n; ++k) {
       for (int i = 0; i < NU; ++i) {
         const double u = inputs_[k](i), g = gradient_[k](i);
-        lower_multiplier_[k](i) = lower(i) ? std::max(g, 0.0) + kStartComplementarity / (u - lo(i)) : 0.0;
-        upper_multiplier_[k](i) = upper(i) ? std::max(-g, 0.0) + kStartComplementarity / (hi(i) - u) : 0.0;
+        lower_multiplier_[k](i) =
+            lower(i) ? std::max(g, 0.0) + kStartComplementarity / (u - lo(i)) : 0.0;
+        upper_multiplier_[k](i) =
+            upper(i) ? std::max(-g, 0.0) + kStartComplementarity / (hi(i) - u) : 0.0;
       }
     }
     // The longest step in (0, 1] keeping s and z >= 0 along (du, dz_lo, dz_hi).
@@ -957,7 +959,9 @@ class BoxLqSolver {
       }
       const double mu = complementarity / barriers;
       if (!std::isfinite(mu) || !std::isfinite(stationarity)) return false;
-      if (mu <= params_.interior_tolerance && stationarity <= 1e2 * params_.interior_tolerance) break;
+      if (mu <= params_.interior_tolerance && stationarity <= 1e2 * params_.interior_tolerance) {
+        break;
+      }
 
       for (std::size_t k = 0; k < n; ++k) {
         for (int i = 0; i < NU; ++i) {
@@ -984,12 +988,12 @@ class BoxLqSolver {
         for (int i = 0; i < NU; ++i) {
           const double u = inputs_[k](i) + alpha_affine * predictor_step_[k](i);
           if (lower(i)) {
-            complementarity_affine +=
-                (u - lo(i)) * (lower_multiplier_[k](i) + alpha_affine * lower_multiplier_step_[k](i));
+            complementarity_affine += (u - lo(i)) * (lower_multiplier_[k](i) +
+                                                     alpha_affine * lower_multiplier_step_[k](i));
           }
           if (upper(i)) {
-            complementarity_affine +=
-                (hi(i) - u) * (upper_multiplier_[k](i) + alpha_affine * upper_multiplier_step_[k](i));
+            complementarity_affine += (hi(i) - u) * (upper_multiplier_[k](i) +
+                                                     alpha_affine * upper_multiplier_step_[k](i));
           }
         }
       }
@@ -1019,8 +1023,9 @@ class BoxLqSolver {
         upper_multiplier_[k] += alpha * upper_multiplier_step_[k];
         for (int i = 0; i < NU; ++i) {  // strictly inside, against rounding
           double& u = inputs_[k](i);
-          if (lower(i)) u = std::max(u, std::nextafter(lo(i), std::numeric_limits<double>::infinity()));
-          if (upper(i)) u = std::min(u, std::nextafter(hi(i), -std::numeric_limits<double>::infinity()));
+          constexpr double kInf = std::numeric_limits<double>::infinity();
+          if (lower(i)) u = std::max(u, std::nextafter(lo(i), kInf));
+          if (upper(i)) u = std::min(u, std::nextafter(hi(i), -kInf));
         }
       }
       rollout(x0);
