@@ -152,13 +152,16 @@ double percentile(std::vector<double> values, double q) {  // nearest rank, as s
   return values[std::min(index, values.size() - 1)];
 }
 
+// interior_start_horizon: GaussNewtonParams's (INT_MAX: never the interior QP start).
 void replay(benchmark::State& state, int horizon, int num_spheres,
             sidestep::InnerMethod method = sidestep::InnerMethod::GaussNewton,
-            const char* scenario = "static-obstacle") {
+            const char* scenario = "static-obstacle",
+            int interior_start_horizon = sidestep::GaussNewtonParams{}.interior_start_horizon) {
   const Recording& rec = recording(scenario, horizon, num_spheres);
   const Scenario& s = rec.scenario;
   NmpcParams params = sidestep::nmpc_params(s);
   params.method = method;
+  params.alm.gauss_newton.interior_start_horizon = interior_start_horizon;
   Nmpc<ThrustAttitude> controller(ThrustAttitude{}, params);
   const std::span<const Sphere> spheres(s.obstacles);
 
@@ -248,6 +251,24 @@ BENCHMARK_CAPTURE(replay, dynamic-obstacle N=20, 20, 1, sidestep::InnerMethod::G
     ->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(replay, dynamic-obstacle N=40, 40, 1, sidestep::InnerMethod::GaussNewton,
                   "dynamic-obstacle")
+    ->UseManualTime()
+    ->Iterations(3)
+    ->Unit(benchmark::kMillisecond);
+// The long-horizon rows without the interior QP start (GaussNewtonParams::
+// interior_start_horizon), against the default's rows above.
+constexpr int kNever = std::numeric_limits<int>::max();
+BENCHMARK_CAPTURE(replay, static-obstacle N=40 no interior start, 40, 1,
+                  sidestep::InnerMethod::GaussNewton, "static-obstacle", kNever)
+    ->UseManualTime()
+    ->Iterations(3)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(replay, dynamic-obstacle N=40 no interior start, 40, 1,
+                  sidestep::InnerMethod::GaussNewton, "dynamic-obstacle", kNever)
+    ->UseManualTime()
+    ->Iterations(3)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(replay, 16 spheres N=40 no interior start, 40, 16,
+                  sidestep::InnerMethod::GaussNewton, "static-obstacle", kNever)
     ->UseManualTime()
     ->Iterations(3)
     ->Unit(benchmark::kMillisecond);

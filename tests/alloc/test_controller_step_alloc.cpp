@@ -320,16 +320,33 @@ TEST_P(ThrustAttitudeNmpcStep, AllocatesNothingInAnyOf200ClosedLoopSteps) {
                             seed_nmpc_params(c.horizon, c.spheres, c.integrator,
                                              kThrustAttitudeMin, kThrustAttitudeMax));
   const DiscreteModel<ThrustAttitude> plant(ThrustAttitude{}, Integrator::Rk4, kDt);
+  // Interior QP starts (interior_start_horizon) after the unmeasured warm-up step: the
+  // spheres for step 1 are asked for right after it.
+  const auto interior_qps = [&nmpc] { return nmpc.solver().gauss_newton()->interior_qps(); };
+  int interior_after_warm_up = 0;
+  const auto spheres_at = [&](int k) {
+    if (k == 1) interior_after_warm_up = interior_qps();
+    return std::span<const Sphere>(spheres);
+  };
   const LoopReport report = fly<ThrustAttitude>(nmpc, plant, thrust_attitude_start(), kTarget,
                                                 kMeasuredSteps, kThrustAttitudeMin,
-                                                kThrustAttitudeMax, spheres);
+                                                kThrustAttitudeMax, spheres_at, spheres);
   EXPECT_EQ(report.allocations, 0u) << report.describe();
   expect_real_flight(report);
   EXPECT_GT(report.min_clearance, 0.0) << "collision: " << report.describe();
+  // The measured steps took the interior start exactly when the horizon asks for it.
+  const int measured_interior_qps = interior_qps() - interior_after_warm_up;
+  if (c.horizon >= GaussNewtonParams{}.interior_start_horizon) {
+    EXPECT_GT(measured_interior_qps, 0);
+  } else {
+    EXPECT_EQ(measured_interior_qps, 0);
+  }
+  RecordProperty("measured_interior_qps", measured_interior_qps);
 }
 
 INSTANTIATE_TEST_SUITE_P(SeedSettings, ThrustAttitudeNmpcStep,
                          testing::Values(NmpcCase{20, 1, Integrator::Euler},
+                                         NmpcCase{40, 1, Integrator::Euler},
                                          NmpcCase{14, 1, Integrator::Euler},
                                          NmpcCase{20, 4, Integrator::Euler},
                                          NmpcCase{14, 4, Integrator::Euler},

@@ -51,9 +51,9 @@ CostWeights weights(bool seed) {
   return w;
 }
 
-Problem make_problem(bool seed_weights, int max_spheres) {
+Problem make_problem(bool seed_weights, int max_spheres, int horizon = kHorizon) {
   return Problem(DiscreteModel<ThrustAttitude>(ThrustAttitude{}, Integrator::Euler, 0.05),
-                 kHorizon, weights(seed_weights), Eigen::Vector3d(5.0, -0.35, -0.35),
+                 horizon, weights(seed_weights), Eigen::Vector3d(5.0, -0.35, -0.35),
                  Eigen::Vector3d(13.5, 0.35, 0.35), max_spheres);
 }
 
@@ -72,7 +72,9 @@ void random_case(std::mt19937& rng, Problem& problem) {
 
 Eigen::VectorXd hover_plan(const Problem& problem) {
   Eigen::VectorXd z(problem.num_variables());
-  for (int k = 0; k < kHorizon; ++k) z.segment<3>(3 * k) = problem.model().model().hover_input();
+  for (int k = 0; k < problem.horizon(); ++k) {
+    z.segment<3>(3 * k) = problem.model().model().hover_input();
+  }
   return z;
 }
 
@@ -242,8 +244,8 @@ TEST(GaussNewton, ANonConvexNewtonModelIsRetriedWithGaussNewtonsAtTheSameDamping
 }
 
 // The Gauss-Newton QP after a non-convex first Newton QP starts with interior-point
-// iterations (interior_first_qp); it ends at the same exact QP minimiser, so the solve takes
-// the same iterates as without, to rounding.
+// iterations (interior_start_horizon 1: at every horizon); it ends at the same exact QP
+// minimiser, so the solve takes the same iterates as without (INT_MAX: never), to rounding.
 TEST(GaussNewton, TheInteriorStartOfTheFirstGaussNewtonQpChangesNoIterate) {
   std::mt19937 rng(17);
   int interior_starts = 0;
@@ -251,8 +253,8 @@ TEST(GaussNewton, TheInteriorStartOfTheFirstGaussNewtonQpChangesNoIterate) {
     Problem problem = make_problem(true, 0);
     random_case(rng, problem);
     GaussNewtonParams with, without;
-    with.interior_first_qp = true;
-    ASSERT_FALSE(without.interior_first_qp);  // the default
+    with.interior_start_horizon = 1;
+    without.interior_start_horizon = std::numeric_limits<int>::max();
     Solver solver_with(kHorizon, with), solver_without(kHorizon, without);
     const ModelRecorder recorder_with{problem, solver_with, {}};
     const ModelRecorder recorder_without{problem, solver_without, {}};
@@ -290,6 +292,35 @@ TEST(GaussNewton, TheInteriorStartOfTheFirstGaussNewtonQpChangesNoIterate) {
   }
   EXPECT_GT(interior_starts, 0) << "no case started with a non-convex Newton QP";
   RecordProperty("interior_starts", interior_starts);
+}
+
+// By default the interior start runs from N = 24 on (interior_start_horizon): at N = 23 a
+// solve never uses it, at N = 24 exactly when its first Newton QP was not convex.
+TEST(GaussNewton, TheDefaultStartsInteriorFromHorizon24) {
+  ASSERT_EQ(GaussNewtonParams{}.interior_start_horizon, 24);
+  std::mt19937 rng(29);
+  int interior_starts = 0;
+  for (int trial = 0; trial < 8; ++trial) {
+    for (const int horizon : {23, 24}) {
+      Problem problem = make_problem(true, 0, horizon);
+      random_case(rng, problem);
+      Solver solver(horizon);
+      const ModelRecorder recorder{problem, solver, {}};
+      Eigen::VectorXd z = hover_plan(problem);
+      const Eigen::VectorXd y(0);
+      const PanocStats stats = solver.solve(recorder, y, 1.0, z, PanocLimits{1e-8, 500, 10.0});
+      ASSERT_EQ(stats.status, SolverStatus::Converged) << "trial " << trial << " N " << horizon;
+      EXPECT_LE(projected_gradient_residual(problem, z), 1e-8) << trial << " N " << horizon;
+      const auto& calls = recorder.calls;
+      const bool first_not_convex = calls.size() >= 2 &&
+                                    calls[0].curvature == ModelCurvature::Newton &&
+                                    calls[1].curvature == ModelCurvature::GaussNewton;
+      EXPECT_EQ(solver.interior_qps(), horizon >= 24 && first_not_convex ? 1 : 0)
+          << "trial " << trial << " N " << horizon;
+      interior_starts += solver.interior_qps();
+    }
+  }
+  EXPECT_GT(interior_starts, 0) << "no N = 24 case started with a non-convex Newton QP";
 }
 
 // With spheres on the way, the ALM around either inner solver finds the same constrained
@@ -410,6 +441,9 @@ TEST(GaussNewton, RejectsBadParams) {
   EXPECT_THROW(Solver(kHorizon, p), std::invalid_argument);
   p = {};
   p.min_damping = 0.0;
+  EXPECT_THROW(Solver(kHorizon, p), std::invalid_argument);
+  p = {};
+  p.interior_start_horizon = 0;
   EXPECT_THROW(Solver(kHorizon, p), std::invalid_argument);
   EXPECT_THROW(Solver(0), std::invalid_argument);
   // The ALM refuses Gauss-Newton for a problem without a model.

@@ -198,6 +198,8 @@ class Nmpc final : public Controller<Model> {
   const Eigen::VectorXd& planned_inputs() const { return inputs_; }
   /// The problem as last set up (x0, references, obstacles), e.g. for a benchmark replay.
   const Problem& problem() const { return problem_; }
+  /// The solver of the plan (not of the fallback's braking plan), e.g. for its counters.
+  const AlmSolver<Problem>& solver() const { return solver_; }
 
  private:
   static AlmParams alm_params(const NmpcParams& p) {

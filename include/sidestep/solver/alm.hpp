@@ -200,6 +200,13 @@ class AlmSolver {
   const AlmParams& params() const { return params_; }
   int num_variables() const { return panoc_.num_variables(); }
   int max_constraints() const { return static_cast<int>(multipliers_.size()); }
+  /// The Gauss-Newton inner solver (its counters, e.g. interior_qps()), or nullptr when the
+  /// method is PANOC. (A deduced type: P::kNx exists only for such problems.)
+  auto gauss_newton() const noexcept
+    requires GaussNewtonProblem<P>
+  {
+    return gauss_newton_ ? &*gauss_newton_ : nullptr;
+  }
 
   /// y = 0 and rho = initial_penalty: the next solve starts cold.
   void reset() {

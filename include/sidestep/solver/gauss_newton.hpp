@@ -53,24 +53,27 @@
 // the mean number of QPs per step fell from 6.6 / 12.5 / 24.6 to 3.0 / 6.2 / 8.0 at
 // N = 10 / 20 / 40, and the median step time at N = 20 from 0.40 to 0.28 ms.
 //
-// Optionally (GaussNewtonParams::interior_first_qp), the Gauss-Newton QP that follows a
-// non-convex first Newton QP, the one that moves furthest from the warm start (the shifted
-// plan, against a new state), starts with interior-point iterations (BoxLqStart::Interior,
-// about 10 full Riccati sweeps) that find most of its active set; the active-set method then
-// finishes at the same exact minimiser, so the iterates do not change (to the QP's tolerance,
-// when the QP converges within max_qp_iterations). With the seed's zero
-// input weight the plan after arrival is bang-bang, and a long horizon's QP then has many
-// bounds to change, each a re-factorisation from the changed stage back to stage 0; in flight
-// there are few, and the interior iterations cost more than they save. Measured
-// (build/bench/bench_nmpc, median per step, one run with the default flipped to on and one
-// with it off, this 2-core VM, 2026-12-14): at N = 40, static 0.54 against 0.58 ms (after
-// arrival 0.57 against 0.67), 4 spheres 0.59 against 0.60, 16 spheres 0.52 against 0.64,
-// dynamic 0.62 against 0.78; but static N = 20 0.24 against 0.20 ms (in flight 0.12 against
-// 0.08), 4 and 16 spheres at N = 20 0.22 and 0.27 against 0.18 and 0.20, N = 14 0.11 against
-// 0.083, N = 10 0.059 against 0.037 (16 spheres: 0.067 against 0.027); dynamic N = 20 0.23
-// against 0.25. p99 fell at N = 20 and 40 (static 0.55
-// against 0.75 and 1.66 against 2.11 ms) and rose at N = 10 and 14. Hence off by default; a
-// controller with N >= 40 may turn it on.
+// At long horizons (GaussNewtonParams::interior_start_horizon, N >= 24 by default) the
+// Gauss-Newton QP that follows a non-convex first Newton QP, the one that moves furthest from
+// the warm start (the shifted plan, against a new state), starts with interior-point
+// iterations (BoxLqStart::Interior, about 10 full Riccati sweeps) that find most of its active
+// set; the active-set method then finishes at the same exact minimiser, so the iterates do not
+// change (to the QP's tolerance, when the QP converges within max_qp_iterations). With the
+// seed's zero input weight the plan after arrival is bang-bang, and a long horizon's QP then
+// has many bounds to change, each a re-factorisation from the changed stage back to stage 0;
+// a short horizon's has few, and the interior iterations cost more than they save.
+// Measured (thread CPU time per step, median of 3 replays of 500 recorded states, no
+// guidance, built for this 2-core VM, 2026-12-14; without / with the interior start, in us):
+//
+//   N                    20         26         30         34         40
+//   static-obstacle   204 / 217  307 / 294  409 / 400  456 / 403  593 / 577
+//   dynamic-obstacle  247 / 261  470 / 377  577 / 421  693 / 523  798 / 539
+//
+// and in build/bench/bench_nmpc (one run each way, 2026-12-14) at N = 40: 4 spheres 0.60 /
+// 0.59 ms, 16 spheres 0.64 / 0.52 ms; at N = 10 and 14 it raised the static medians by 60 %
+// and 30 % (0.037 / 0.059 and 0.083 / 0.11 ms). p99 fell from N = 20 on (static N = 20:
+// 0.71 / 0.49 ms). Hence the threshold of 24, between the last horizon where it cost and the
+// first where it paid.
 //
 // Stopping: ||u - P(u - grad psi)||_inf <= tolerance (the projected-gradient residual, the
 // KKT stationarity residual of the box-constrained problem), the iteration budget or the
@@ -110,10 +113,11 @@ struct GaussNewtonParams {
   double acceptance = 1e-3;
   /// Active-set steps per QP (>= 1).
   int max_qp_iterations = 50;
-  /// Start the Gauss-Newton QP that follows a non-convex first Newton QP of a solve with
-  /// interior-point iterations (BoxLqStart::Interior). Off by default: it pays at long
-  /// horizons and costs at short ones (the header has the measurements).
-  bool interior_first_qp = false;
+  /// From this horizon on (>= 1; 1: always, INT_MAX: never), the Gauss-Newton QP that
+  /// follows a non-convex first Newton QP of a solve starts with interior-point iterations
+  /// (BoxLqStart::Interior). It pays at long horizons and costs at short ones (the header
+  /// has the measurements).
+  int interior_start_horizon = 24;
 };
 
 /// Throws std::invalid_argument naming the first bad field.
@@ -131,6 +135,8 @@ inline void validate(const GaussNewtonParams& params) {
   if (!(params.acceptance > 0.0 && params.acceptance < 1.0))
     fail("acceptance", "in (0, 1)", params.acceptance);
   if (params.max_qp_iterations < 1) fail("max_qp_iterations", ">= 1", params.max_qp_iterations);
+  if (params.interior_start_horizon < 1)
+    fail("interior_start_horizon", ">= 1", params.interior_start_horizon);
 }
 
 /// A problem Gauss-Newton can solve: an AlmProblem over stacked inputs (n = kNu N) that
@@ -242,7 +248,9 @@ class GaussNewtonSolver {
           // Nothing was evaluated since the model at z: psi and the gradient stand.
           gauss_newton = tried_gauss_newton = true;
           problem.rewrite_model(z, y, rho, qp_, ModelCurvature::GaussNewton);
-          if (params_.interior_first_qp && stats.iterations == 1) qp_start = BoxLqStart::Interior;
+          if (stats.iterations == 1 && horizon() >= params_.interior_start_horizon) {
+            qp_start = BoxLqStart::Interior;
+          }
           continue;
         }
         damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
@@ -304,7 +312,7 @@ class GaussNewtonSolver {
     start_damping_ = 0.0;
   }
   double damping() const { return damping_; }
-  /// QPs started with BoxLqStart::Interior since construction (interior_first_qp).
+  /// QPs started with BoxLqStart::Interior since construction (interior_start_horizon).
   int interior_qps() const noexcept { return interior_qps_; }
 
   /// The gradient at the returned z (valid after a solve that did not end Infeasible).
