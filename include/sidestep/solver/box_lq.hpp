@@ -871,6 +871,15 @@ class BoxLqSolver {
     const Mask all = ~Mask{0} >> (32 - NU);
     for (auto& mask : free_mask_) mask = all & ~fixed;
     auto lower = [&](int i) { return is_free(has_lower, i); };
+    // The nearest doubles strictly inside each bound (the iterates are kept there against
+    // rounding), computed once: std::nextafter is a library call, and per component and
+    // iteration it cost 7% of the phase's instructions (callgrind, static N = 20 replay).
+    constexpr double kInf = std::numeric_limits<double>::infinity();
+    Input inside_lower, inside_upper;
+    for (int i = 0; i < NU; ++i) {
+      inside_lower(i) = std::nextafter(lo(i), kInf);
+      inside_upper(i) = std::nextafter(hi(i), -kInf);
+    }
     auto upper = [&](int i) { return is_free(has_upper, i); };
 
     // Start strictly inside (1% of the box's width from a bound, or 0.01 for a one-sided one),
@@ -1023,9 +1032,8 @@ class BoxLqSolver {
         upper_multiplier_[k] += alpha * upper_multiplier_step_[k];
         for (int i = 0; i < NU; ++i) {  // strictly inside, against rounding
           double& u = inputs_[k](i);
-          constexpr double kInf = std::numeric_limits<double>::infinity();
-          if (lower(i)) u = std::max(u, std::nextafter(lo(i), kInf));
-          if (upper(i)) u = std::min(u, std::nextafter(hi(i), -kInf));
+          if (lower(i)) u = std::max(u, inside_lower(i));
+          if (upper(i)) u = std::min(u, inside_upper(i));
         }
       }
       rollout(x0);
