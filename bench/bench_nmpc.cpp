@@ -28,7 +28,10 @@
 // added around the path of the seed's run at that N, a third of them reaching into it so
 // that their constraints are active, the rest off to the sides), "static-obstacle N=20
 // 1 sphere", the seed's scenario exactly but for the horizon (also the seed's own N = 14),
-// and the seed's dynamic-obstacle scenario at N = 20 and 40.
+// the seed's dynamic-obstacle scenario at N = 20 and 40, 16 spheres at N = 40 without the
+// interior QP start (GaussNewtonParams::interior_start_horizon), and BM_InteriorStart: the
+// static and dynamic seed cases at N in {20, 26, 30, 34, 40} with the interior QP start
+// always (interior:1) and never (interior:0), the figures behind its threshold.
 //
 //   build/bench/bench_nmpc [--benchmark_filter=static-obstacle]
 //
@@ -254,21 +257,25 @@ BENCHMARK_CAPTURE(replay, dynamic-obstacle N=40, 40, 1, sidestep::InnerMethod::G
     ->UseManualTime()
     ->Iterations(3)
     ->Unit(benchmark::kMillisecond);
-// The long-horizon rows without the interior QP start (GaussNewtonParams::
-// interior_start_horizon), against the default's rows above.
+// Without the interior QP start (GaussNewtonParams::interior_start_horizon), against the
+// BM_Replay/N:40/spheres:16 row.
 constexpr int kNever = std::numeric_limits<int>::max();
-BENCHMARK_CAPTURE(replay, static-obstacle N=40 no interior start, 40, 1,
-                  sidestep::InnerMethod::GaussNewton, "static-obstacle", kNever)
-    ->UseManualTime()
-    ->Iterations(3)
-    ->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(replay, dynamic-obstacle N=40 no interior start, 40, 1,
-                  sidestep::InnerMethod::GaussNewton, "dynamic-obstacle", kNever)
-    ->UseManualTime()
-    ->Iterations(3)
-    ->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(replay, 16 spheres N=40 no interior start, 40, 16,
                   sidestep::InnerMethod::GaussNewton, "static-obstacle", kNever)
+    ->UseManualTime()
+    ->Iterations(3)
+    ->Unit(benchmark::kMillisecond);
+
+// Args: {N, dynamic (0: static-obstacle, 1: dynamic-obstacle), interior (1: the interior QP
+// start at every N, 0: never)}.
+void BM_InteriorStart(benchmark::State& state) {
+  replay(state, static_cast<int>(state.range(0)), 1, sidestep::InnerMethod::GaussNewton,
+         state.range(1) != 0 ? "dynamic-obstacle" : "static-obstacle",
+         state.range(2) != 0 ? 1 : kNever);
+}
+BENCHMARK(BM_InteriorStart)
+    ->ArgNames({"N", "dynamic", "interior"})
+    ->ArgsProduct({{20, 26, 30, 34, 40}, {0, 1}, {0, 1}})
     ->UseManualTime()
     ->Iterations(3)
     ->Unit(benchmark::kMillisecond);

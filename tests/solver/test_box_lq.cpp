@@ -32,11 +32,14 @@ struct RandomSummary {
   int reference_active_set_iterations = 0;  // summed, of the default start (Interior only)
   double worst_difference = 0.0;  // between the two starts' results (Interior only)
   int lower_only_on_bound = 0;    // lower-only components (u_max = +inf) ending on u_min
+  int without_interior_iterations = 0;  // Interior only: solves whose interior phase did not run
 };
 
-// Which one-sided bounds the instances have: random_instance's upper-only ones, or each of
-// them turned into a lower-only one (u_min = -u_max, u_max = +inf).
-enum class OneSided { Upper, Lower };
+// Which one-sided bounds the instances have: random_instance's upper-only ones (Upper); each
+// of them turned into a lower-only one, u_min = -u_max, u_max = +inf (Lower); or every
+// component made lower-only, a two-sided box or a fixed input keeping u_min, a free input
+// getting u_min = -0.5 (AllLower).
+enum class OneSided { Upper, Lower, AllLower };
 
 template <int NX, int NU>
 void check_random_instances(unsigned seed, int count, RandomSummary& summary,
@@ -46,12 +49,15 @@ void check_random_instances(unsigned seed, int count, RandomSummary& summary,
   std::uniform_int_distribution<int> horizon(1, 25);
   for (int trial = 0; trial < count; ++trial) {
     Instance<NX, NU> in = random_instance<NX, NU>(rng, horizon(rng));
-    if (one_sided == OneSided::Lower) {
-      for (int i = 0; i < NU; ++i) {
-        if (in.problem.u_min(i) == -kInf && in.problem.u_max(i) < kInf) {
-          in.problem.u_min(i) = -in.problem.u_max(i);
-          in.problem.u_max(i) = kInf;
-        }
+    for (int i = 0; i < NU && one_sided != OneSided::Upper; ++i) {
+      double& lo = in.problem.u_min(i);
+      double& hi = in.problem.u_max(i);
+      if (lo == -kInf && hi < kInf) {
+        lo = -hi;
+        hi = kInf;
+      } else if (one_sided == OneSided::AllLower) {
+        if (lo == -kInf) lo = -0.5;
+        hi = kInf;
       }
     }
     BoxLqSolver<NX, NU> solver(in.problem);
@@ -69,6 +75,7 @@ void check_random_instances(unsigned seed, int count, RandomSummary& summary,
             (solver.inputs()[k] - reference.inputs()[k]).template lpNorm<Eigen::Infinity>());
       }
       summary.interior_iterations += stats.interior_iterations;
+      if (stats.interior_iterations == 0) ++summary.without_interior_iterations;
     }
     ASSERT_EQ(stats.status, SolverStatus::Converged) << "trial " << trial;
     const Kkt kkt = kkt_conditions(in, solver.inputs());
@@ -149,6 +156,27 @@ TEST(BoxLq, LowerOnlyBoundsAreSolvedFromBothStarts) {
                                                  : "warm_lower_only_on_bound",
                    summary.lower_only_on_bound);
   }
+}
+
+// Every bound lower-only: the interior phase alone must find the active set (barriers on the
+// lower bounds only, the hand-over snapping onto them), so that the active-set phase after it
+// has little left to do. This fails if lower-only components are left out of the barriers
+// or out of the hand-over, which the result (the active-set phase repairs it) would not show.
+TEST(BoxLq, InteriorStartFindsTheActiveSetOfLowerOnlyBounds) {
+  RandomSummary summary;
+  check_random_instances<6, 3>(7, 80, summary, BoxLqStart::Interior, OneSided::AllLower);
+  check_random_instances<3, 1>(8, 80, summary, BoxLqStart::Interior, OneSided::AllLower);
+  EXPECT_EQ(summary.instances, 160);
+  EXPECT_EQ(summary.without_interior_iterations, 0);
+  EXPECT_GT(summary.lower_only_on_bound, summary.instances);
+  EXPECT_LE(summary.worst_difference, 1e-9);
+  // Measured: 153 active-set iterations after the interior phase, against 359 from the default
+  // start; with the hand-over skipping lower-only bounds, 435 and three KKT failures, and with
+  // them left out of the barriers the phase does not run at all.
+  EXPECT_LE(summary.active_set_iterations, 200);
+  RecordProperty("lower_only_on_bound", summary.lower_only_on_bound);
+  RecordProperty("active_set_iterations", summary.active_set_iterations);
+  RecordProperty("reference_active_set_iterations", summary.reference_active_set_iterations);
 }
 
 // A stage whose curvature is negative (as a Newton model can be): the interior start reports

@@ -299,7 +299,7 @@ TEST(GaussNewton, TheInteriorStartOfTheFirstGaussNewtonQpChangesNoIterate) {
 TEST(GaussNewton, TheDefaultStartsInteriorFromHorizon24) {
   ASSERT_EQ(GaussNewtonParams{}.interior_start_horizon, 24);
   std::mt19937 rng(29);
-  int interior_starts = 0;
+  int interior_starts = 0, not_convex_below = 0;
   for (int trial = 0; trial < 8; ++trial) {
     for (const int horizon : {23, 24}) {
       Problem problem = make_problem(true, 0, horizon);
@@ -318,9 +318,15 @@ TEST(GaussNewton, TheDefaultStartsInteriorFromHorizon24) {
       EXPECT_EQ(solver.interior_qps(), horizon >= 24 && first_not_convex ? 1 : 0)
           << "trial " << trial << " N " << horizon;
       interior_starts += solver.interior_qps();
+      if (horizon == 23 && first_not_convex) ++not_convex_below;
     }
   }
+  // Both halves can fail: N = 24 started some QPs inside, and N = 23 had cases where it would
+  // have, had the threshold been ignored.
   EXPECT_GT(interior_starts, 0) << "no N = 24 case started with a non-convex Newton QP";
+  EXPECT_GT(not_convex_below, 0) << "no N = 23 case started with a non-convex Newton QP";
+  RecordProperty("interior_starts", interior_starts);
+  RecordProperty("not_convex_first_qps_at_23", not_convex_below);
 }
 
 // With spheres on the way, the ALM around either inner solver finds the same constrained

@@ -844,12 +844,13 @@ class BoxLqSolver {
   // + t_hi/s_hi), with t = sigma mu (corrector: minus the predictor's ds dz), which is
   // factorise() with the barrier curvature and newton_step() with the barrier gradient. Ends
   // with inputs_ strictly inside or snapped onto bounds; solve() then zeroes the barrier
-  // terms, drops the cached factors (on every exit) and evaluates states_ and gradient_
-  // (which this reads only after its own rollout).
+  // terms and drops the cached factors (on every exit) and, after a true return, evaluates
+  // states_ and gradient_ (which this reads only after its own rollout).
   // false: a factorisation failed (not convex on the box's interior) or a value is not
   // finite. Components with u_min = u_max stay fixed and out of the barrier. A box too narrow
   // (or too far from 0) to start strictly inside ends the phase at once: the active-set
-  // phase then starts from the stored inputs.
+  // phase then starts from the stored inputs, those of the stages before the one found too
+  // narrow already moved inside (still in the box).
   bool interior_phase(const State& x0, int& iterations) {
     const std::size_t n = inputs_.size();
     const Input& lo = problem_.u_min;

@@ -62,18 +62,20 @@
 // seed's zero input weight the plan after arrival is bang-bang, and a long horizon's QP then
 // has many bounds to change, each a re-factorisation from the changed stage back to stage 0;
 // a short horizon's has few, and the interior iterations cost more than they save.
-// Measured (thread CPU time per step, median of 3 replays of 500 recorded states, no
-// guidance, built for this 2-core VM, 2026-12-14; without / with the interior start, in us):
+// Measured (build/bench/bench_nmpc --benchmark_filter=BM_InteriorStart, one run on this
+// 2-core VM, 2026-12-14 18:40 UTC; median wall time per step over 3 replays of the 500
+// recorded states, never / always the interior start, in ms):
 //
-//   N                    20         26         30         34         40
-//   static-obstacle   204 / 217  307 / 294  409 / 400  456 / 403  593 / 577
-//   dynamic-obstacle  247 / 261  470 / 377  577 / 421  693 / 523  798 / 539
+//   N                    20           26           30           34           40
+//   static-obstacle   0.194/0.199  0.321/0.275  0.376/0.329  0.459/0.385  0.539/0.461
+//   dynamic-obstacle  0.230/0.212  0.395/0.339  0.519/0.371  0.624/0.440  0.847/0.611
 //
-// and in build/bench/bench_nmpc (one run each way, 2026-12-14) at N = 40: 4 spheres 0.60 /
-// 0.59 ms, 16 spheres 0.64 / 0.52 ms; at N = 10 and 14 it raised the static medians by 60 %
-// and 30 % (0.037 / 0.059 and 0.083 / 0.11 ms). p99 fell from N = 20 on (static N = 20:
-// 0.71 / 0.49 ms). Hence the threshold of 24, between the last horizon where it cost and the
-// first where it paid.
+// The static p99 fell at every N (N = 20: 0.64 / 0.47 ms, N = 40: 2.07 / 1.25 ms), the
+// dynamic one moved by at most 6 %. With the start on at every N (an earlier run of all of
+// bench_nmpc with the default flipped, the same day) the static medians rose by 60 % at
+// N = 10 (0.037 / 0.059 ms) and 33 % at N = 14 (0.083 / 0.11 ms), 16 spheres at N = 10 2.5x
+// (0.027 / 0.067 ms); at N = 20 the static median changed by -11 % to +20 % across runs.
+// Hence the threshold of 24: on from the first horizon measured where it paid in every run.
 //
 // Stopping: ||u - P(u - grad psi)||_inf <= tolerance (the projected-gradient residual, the
 // KKT stationarity residual of the box-constrained problem), the iteration budget or the
