@@ -320,9 +320,9 @@ TEST_P(ThrustAttitudeNmpcStep, AllocatesNothingInAnyOf200ClosedLoopSteps) {
                             seed_nmpc_params(c.horizon, c.spheres, c.integrator,
                                              kThrustAttitudeMin, kThrustAttitudeMax));
   const DiscreteModel<ThrustAttitude> plant(ThrustAttitude{}, Integrator::Rk4, kDt);
+  ASSERT_NE(nmpc.solver().gauss_newton(), nullptr);  // the Gauss-Newton inner solver
   // Interior QP starts (interior_start_horizon) after the unmeasured warm-up step: the
   // spheres for step 1 are asked for right after it.
-  ASSERT_NE(nmpc.solver().gauss_newton(), nullptr);  // the Gauss-Newton inner solver
   const auto interior_qps = [&nmpc] { return nmpc.solver().gauss_newton()->interior_qps(); };
   int interior_after_warm_up = 0;
   const auto spheres_at = [&](int k) {

@@ -37,8 +37,9 @@ struct RandomSummary {
 
 // Which one-sided bounds the instances have: random_instance's upper-only ones (Upper); each
 // of them turned into a lower-only one, u_min = -u_max, u_max = +inf (Lower); or every
-// component made lower-only, a two-sided box or a fixed input keeping u_min, a free input
-// getting u_min = -0.5 (AllLower).
+// component made lower-only: upper-only bounds mirrored as for Lower, a two-sided box or a
+// fixed input keeping u_min, a free input getting u_min = -0.5 (AllLower; no fixed inputs
+// are left).
 enum class OneSided { Upper, Lower, AllLower };
 
 template <int NX, int NU>

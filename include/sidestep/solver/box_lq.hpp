@@ -872,16 +872,17 @@ class BoxLqSolver {
     const Mask all = ~Mask{0} >> (32 - NU);
     for (auto& mask : free_mask_) mask = all & ~fixed;
     auto lower = [&](int i) { return is_free(has_lower, i); };
+    auto upper = [&](int i) { return is_free(has_upper, i); };
     // The nearest doubles strictly inside each bound (the iterates are kept there against
     // rounding), computed once: std::nextafter is a library call, and per component and
-    // iteration it cost 7% of the phase's instructions (callgrind, static N = 20 replay).
+    // iteration it cost 6 % of the phase's instructions (callgrind, static N = 20 replay
+    // with the start forced on).
     constexpr double kInf = std::numeric_limits<double>::infinity();
     Input inside_lower, inside_upper;
     for (int i = 0; i < NU; ++i) {
       inside_lower(i) = std::nextafter(lo(i), kInf);
       inside_upper(i) = std::nextafter(hi(i), -kInf);
     }
-    auto upper = [&](int i) { return is_free(has_upper, i); };
 
     // Start strictly inside (1% of the box's width from a bound, or 0.01 for a one-sided one),
     // with multipliers that match the gradient's sign plus a complementarity of mu0 each.

@@ -74,8 +74,11 @@
 // dynamic one moved by at most 6 %. With the start on at every N (an earlier run of all of
 // bench_nmpc with the default flipped, the same day) the static medians rose by 60 % at
 // N = 10 (0.037 / 0.059 ms) and 33 % at N = 14 (0.083 / 0.11 ms), 16 spheres at N = 10 2.5x
-// (0.027 / 0.067 ms); at N = 20 the static median changed by -11 % to +20 % across runs.
-// Hence the threshold of 24: on from the first horizon measured where it paid in every run.
+// (0.027 / 0.067 ms), and at N = 20 the static median by 20 % (3 % in the run above, where
+// the dynamic one fell by 8 %). Hence the threshold of 24: between N = 20, where it did not
+// pay in every run, and N = 26, the shortest horizon measured where it did. (The table's run
+// is wall time and includes the interior phase's one-off nextafter, ddc7a4c; the README's
+// 18:05 UTC figures precede that commit.)
 //
 // Stopping: ||u - P(u - grad psi)||_inf <= tolerance (the projected-gradient residual, the
 // KKT stationarity residual of the box-constrained problem), the iteration budget or the
