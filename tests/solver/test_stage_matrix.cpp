@@ -60,6 +60,16 @@ TEST(StageMatrix, ReassignReplacesTheEntries) {
   const auto x = random_matrix<8, 1>(rng, 1.0);
   EXPECT_EQ(m.non_zeros(), 8);
   EXPECT_EQ(m.times(x), x);
+  // The entry-list products read the new entries and column boundaries, not the old ones.
+  const auto p = random_matrix<5, 8>(rng, 1.0);
+  const auto n = random_matrix<8, 4>(rng, 1.0);
+  EXPECT_EQ(m.left_multiplied(p), p);
+  EXPECT_EQ(m.transpose_multiplied(n), n);
+  Eigen::Matrix<double, 8, 8> one_column = Eigen::Matrix<double, 8, 8>::Zero();
+  one_column(3, 6) = 2.0;  // every other column of the product must come out zero
+  m.assign(one_column);
+  EXPECT_EQ(m.left_multiplied(p), p * one_column);
+  EXPECT_EQ(m.transpose_multiplied(n), one_column.transpose() * n);
 }
 
 TEST(StageMatrix, ANanEntryPropagatesAsInADenseProduct) {

@@ -39,6 +39,7 @@
 #include "sidestep/model/sphere.hpp"
 #include "sidestep/model/thrust_attitude.hpp"
 #include "sidestep/solver/problem.hpp"
+#include "sidestep/solver/set_zero.hpp"
 
 namespace sidestep {
 
@@ -321,10 +322,11 @@ class NmpcProblem {
     for (int k = 0; k < horizon_; ++k) {
       const Input u = input(z, k);
       const State c = -(input_jacobians_[k] * u);
-      StateMatrix q = StateMatrix::Zero();
-      CrossMatrix cross = CrossMatrix::Zero();
+      StateMatrix q = k > 0 ? gauss_newton_state_hessian(k, weights_.position,
+                                                          weights_.velocity, y, rho)
+                            : zeros<StateMatrix>();
+      CrossMatrix cross = zeros<CrossMatrix>();
       Eigen::Matrix<double, kNu, kNu> r = input_hessian();
-      if (k > 0) q = gauss_newton_state_hessian(k, weights_.position, weights_.velocity, y, rho);
       if (curvature == ModelCurvature::Newton) add_dynamics_curvature(k, u, q, cross, r);
       // The model is quadratic in the deviations (X_k, u_k - u_k(z)); in (X_k, u_k) its
       // linear terms are the gradients minus the Hessian blocks times u_k(z).
@@ -526,7 +528,7 @@ class NmpcProblem {
   /// Q_k of gauss_newton_model at the stored state x_k (k >= 1).
   StateMatrix gauss_newton_state_hessian(int k, double position_weight, double velocity_weight,
                                          ConstVectorRef y, double rho) const {
-    StateMatrix q = StateMatrix::Zero();
+    StateMatrix q = zeros<StateMatrix>();
     q.diagonal().template head<3>().setConstant(2.0 * position_weight);
     q.diagonal().template segment<3>(3).setConstant(2.0 * velocity_weight);
     const Eigen::Vector3d p = states_[k].template head<3>();

@@ -14,6 +14,16 @@
 // lazyProduct: see box_lq.hpp for why not operator*). Non-finite entries are kept as
 // non-zeros, so a NaN propagates exactly as in the dense product.
 //
+// A sparse product is built one result column at a time from that column's entries, the
+// first one assigned, so that each column's sum stays in registers and nothing clears the
+// result first: out.setZero() on an 8 x 8 result compiles to a memset call (GCC 12, -O3; see
+// solver/set_zero.hpp), two per Riccati stage. Against clearing and then adding entry by
+// entry (with the NMPC's model writes rid of their memset calls too, set_zero.hpp), the
+// median NMPC step fell from 193 to 181 us on the seed's static replay at N = 20 and from 246
+// to 217 us on the dynamic one (bench/bench_nmpc.cpp, rows replay/static-obstacle N=20 and
+// replay/dynamic-obstacle N=20; the median of 6 interleaved runs, which varied by up to 15 %,
+// 2026-12-14). The iterates are the same to the bit: the sums are taken in the same order.
+//
 // Header-only; nothing allocates, nothing throws.
 
 #include <Eigen/Core>
@@ -39,6 +49,7 @@ class StageMatrix {
     dense_ = m;
     count_ = 0;
     for (int j = 0; j < Cols; ++j) {
+      column_start_[static_cast<std::size_t>(j)] = static_cast<std::int16_t>(count_);
       for (int i = 0; i < Rows; ++i) {
         if (m(i, j) != 0.0) {  // true for NaN: kept
           entries_[static_cast<std::size_t>(count_++)] = {static_cast<std::int8_t>(i),
@@ -46,6 +57,7 @@ class StageMatrix {
         }
       }
     }
+    column_start_[Cols] = static_cast<std::int16_t>(count_);
     sparse_ = 3 * count_ <= Rows * Cols;
   }
 
@@ -68,10 +80,18 @@ class StageMatrix {
   Eigen::Matrix<double, R, Cols> left_multiplied(const Eigen::Matrix<double, R, Rows>& p) const noexcept {
     Eigen::Matrix<double, R, Cols> out;  // one return path, so it is built in place
     if (sparse_) {
-      out.setZero();
-      for (int e = 0; e < count_; ++e) {
-        const Entry& entry = entries_[static_cast<std::size_t>(e)];
-        out.col(entry.col) += entry.value * p.col(entry.row);
+      // Column by column, each column's sum kept in registers and its first term assigned:
+      // no zeroing pass over the result (see the header).
+      for (int j = 0; j < Cols; ++j) {
+        const int begin = column_start_[static_cast<std::size_t>(j)];
+        const int end = column_start_[static_cast<std::size_t>(j) + 1];
+        auto column = out.col(j);
+        if (begin == end) {
+          column.setZero();
+          continue;
+        }
+        column = entry(begin).value * p.col(entry(begin).row);
+        for (int e = begin + 1; e < end; ++e) column += entry(e).value * p.col(entry(e).row);
       }
     } else {
       out = p.lazyProduct(dense_);
@@ -84,10 +104,16 @@ class StageMatrix {
   Eigen::Matrix<double, Cols, C> transpose_multiplied(const Eigen::Matrix<double, Rows, C>& n) const noexcept {
     Eigen::Matrix<double, Cols, C> out;  // one return path, so it is built in place
     if (sparse_) {
-      out.setZero();
-      for (int e = 0; e < count_; ++e) {
-        const Entry& entry = entries_[static_cast<std::size_t>(e)];
-        out.row(entry.col) += entry.value * n.row(entry.row);
+      for (int j = 0; j < Cols; ++j) {  // row j of the result from column j of M
+        const int begin = column_start_[static_cast<std::size_t>(j)];
+        const int end = column_start_[static_cast<std::size_t>(j) + 1];
+        auto row = out.row(j);
+        if (begin == end) {
+          row.setZero();
+          continue;
+        }
+        row = entry(begin).value * n.row(entry(begin).row);
+        for (int e = begin + 1; e < end; ++e) row += entry(e).value * n.row(entry(e).row);
       }
     } else {
       out = dense_.transpose().lazyProduct(n);
@@ -102,8 +128,13 @@ class StageMatrix {
     double value = 0.0;
   };
 
+  const Entry& entry(int e) const noexcept { return entries_[static_cast<std::size_t>(e)]; }
+
   Dense dense_;
+  /// Non-zeros in column-major order; column j's are entries_[column_start_[j]] up to
+  /// entries_[column_start_[j + 1]].
   std::array<Entry, static_cast<std::size_t>(Rows) * Cols> entries_{};
+  std::array<std::int16_t, static_cast<std::size_t>(Cols) + 1> column_start_{};
   int count_ = 0;
   bool sparse_ = true;
 };
