@@ -191,18 +191,25 @@ double clearance(const Eigen::Vector3d& p, double t, std::span<const Sphere> sph
   return c;
 }
 
+struct NoHook {
+  void operator()() const {}
+};
+
 // Flies `steps` measured controller steps after one unmeasured first step, the plant
-// integrating the applied input with `plant`. `spheres_at(k)` gives the spheres step k sees.
-template <class Model, class SpheresAt>
+// integrating the applied input with `plant`. `spheres_at(k)` gives the spheres step k sees;
+// `after_warm_up()` is called once, between the unmeasured step and the first measured one.
+template <class Model, class SpheresAt, class AfterWarmUp = NoHook>
 LoopReport fly(Controller<Model>& controller, const DiscreteModel<Model>& plant,
                typename Model::State x, const Eigen::Vector3d& target, int steps,
                const Eigen::Vector3d& u_min, const Eigen::Vector3d& u_max,
-               SpheresAt spheres_at, std::span<const Sphere> all_spheres) {
+               SpheresAt spheres_at, std::span<const Sphere> all_spheres,
+               AfterWarmUp after_warm_up = {}) {
   const double dt = plant.sample_time();
   LoopReport report;
   report.initial_distance = (x.template head<3>() - target).norm();
   ControlCommand command = controller.step(x, 0.0, target, spheres_at(0));  // warm-up
   x = plant.step(x, command.u);
+  after_warm_up();
   for (int k = 1; k <= steps; ++k) {
     const double t = k * dt;
     const std::span<const Sphere> spheres = spheres_at(k);
@@ -321,26 +328,27 @@ TEST_P(ThrustAttitudeNmpcStep, AllocatesNothingInAnyOf200ClosedLoopSteps) {
                                              kThrustAttitudeMin, kThrustAttitudeMax));
   const DiscreteModel<ThrustAttitude> plant(ThrustAttitude{}, Integrator::Rk4, kDt);
   ASSERT_NE(nmpc.solver().gauss_newton(), nullptr);  // the Gauss-Newton inner solver
-  // Interior QP starts (interior_start_horizon) after the unmeasured warm-up step: the
-  // spheres for step 1 are asked for right after it.
+  // Interior QP starts (interior_start_horizon) in the measured steps only.
   const auto interior_qps = [&nmpc] { return nmpc.solver().gauss_newton()->interior_qps(); };
   int interior_after_warm_up = 0;
-  const auto spheres_at = [&](int k) {
-    if (k == 1) interior_after_warm_up = interior_qps();
-    return std::span<const Sphere>(spheres);
-  };
-  const LoopReport report = fly<ThrustAttitude>(nmpc, plant, thrust_attitude_start(), kTarget,
-                                                kMeasuredSteps, kThrustAttitudeMin,
-                                                kThrustAttitudeMax, spheres_at, spheres);
+  const LoopReport report = fly<ThrustAttitude>(
+      nmpc, plant, thrust_attitude_start(), kTarget, kMeasuredSteps, kThrustAttitudeMin,
+      kThrustAttitudeMax, [&](int) { return std::span<const Sphere>(spheres); }, spheres,
+      [&] { interior_after_warm_up = interior_qps(); });
   EXPECT_EQ(report.allocations, 0u) << report.describe();
   expect_real_flight(report);
   EXPECT_GT(report.min_clearance, 0.0) << "collision: " << report.describe();
-  // The measured steps took the interior start exactly when the horizon asks for it.
+  // The measured steps took the interior start exactly when the horizon asks for it. Only
+  // the Euler model's Newton QP carries the dynamics' curvature and so can be non-convex,
+  // which is what starts the next QP inside; with RK4 it never starts at any horizon, and a
+  // count of 0 would check nothing.
   const int measured_interior_qps = interior_qps() - interior_after_warm_up;
-  if (c.horizon >= GaussNewtonParams{}.interior_start_horizon) {
-    EXPECT_GT(measured_interior_qps, 0);
-  } else {
-    EXPECT_EQ(measured_interior_qps, 0);
+  if (c.integrator == Integrator::Euler) {
+    if (c.horizon >= GaussNewtonParams{}.interior_start_horizon) {
+      EXPECT_GT(measured_interior_qps, 0);
+    } else {
+      EXPECT_EQ(measured_interior_qps, 0);
+    }
   }
   RecordProperty("measured_interior_qps", measured_interior_qps);
 }
