@@ -441,6 +441,70 @@ TEST(GaussNewton, BudgetsAndBadDataEndWithTheirStatus) {
             SolverStatus::Infeasible);
 }
 
+/// psi(u) = 1/2 ||u - a||^2 over the box [-1, 1]^N (one state that no input moves), whose
+/// "Newton" model is convex but has the gradient's sign flipped, so that its QP step climbs:
+/// a model that is convex on every face the QP visits yet gives no descent, as Newton's
+/// indefinite model can along a step that crosses faces. Gauss-Newton's model is the true one.
+struct AscentNewtonModel {
+  static constexpr int kNx = 1;
+  static constexpr int kNu = 1;
+  Eigen::VectorXd target;  // a, inside the box
+  Eigen::VectorXd lower = -Eigen::VectorXd::Ones(target.size());
+  Eigen::VectorXd upper = Eigen::VectorXd::Ones(target.size());
+  mutable int newton_models = 0;
+  mutable int gauss_newton_models = 0;
+
+  int num_variables() const { return static_cast<int>(target.size()); }
+  int num_constraints() const { return 0; }
+  int horizon() const { return num_variables(); }
+  ConstVectorRef lower_bounds() const { return lower; }
+  ConstVectorRef upper_bounds() const { return upper; }
+  double augmented_cost(ConstVectorRef z, ConstVectorRef, double) const {
+    return 0.5 * (z - target).squaredNorm();
+  }
+  double augmented_cost_gradient(ConstVectorRef z, ConstVectorRef, double, VectorRef g) const {
+    g = z - target;
+    return 0.5 * (z - target).squaredNorm();
+  }
+  void constraints(ConstVectorRef, VectorRef) const {}
+  template <class Qp>
+  double gauss_newton_model(ConstVectorRef z, ConstVectorRef y, double rho, VectorRef grad,
+                            Qp& qp, ModelCurvature curvature) const {
+    rewrite_model(z, y, rho, qp, curvature);
+    return augmented_cost_gradient(z, y, rho, grad);
+  }
+  // In u: 1/2 u^2 + (s g - u-bar) u, the model's gradient at u-bar being s g (s = -1: Newton).
+  template <class Qp>
+  void rewrite_model(ConstVectorRef z, ConstVectorRef, double, Qp& qp,
+                     ModelCurvature curvature) const {
+    const double sign = curvature == ModelCurvature::Newton ? -1.0 : 1.0;
+    (curvature == ModelCurvature::Newton ? newton_models : gauss_newton_models)++;
+    using M = Eigen::Matrix<double, 1, 1>;
+    for (int k = 0; k < horizon(); ++k) {
+      const double gradient = z(k) - target(k);
+      qp.set_stage(k, M::Ones(), M::Zero(), M::Zero(), M::Zero(), M::Zero(), M::Ones(),
+                   M::Zero(), M::Constant(sign * gradient - z(k)));
+    }
+    qp.set_terminal(M::Zero(), M::Zero());
+  }
+};
+static_assert(GaussNewtonProblem<AscentNewtonModel>);
+
+// A Newton QP that converged (convex on its faces) but whose step does not descend is
+// retried with Gauss-Newton's model at the same iterate, not taken for the rounding floor:
+// the solve reaches the minimiser instead of stopping at the start with MaxIterations.
+TEST(GaussNewton, ANewtonStepThatDoesNotDescendIsRetriedWithGaussNewtonsModel) {
+  AscentNewtonModel problem{Eigen::VectorXd::LinSpaced(6, -0.5, 0.75)};
+  GaussNewtonSolver<1, 1> solver(problem.horizon());
+  Eigen::VectorXd z = Eigen::VectorXd::Zero(problem.num_variables());
+  const Eigen::VectorXd y(0);
+  const PanocStats stats = solver.solve(problem, y, 1.0, z, PanocLimits{1e-10, 50, 10.0});
+  EXPECT_EQ(stats.status, SolverStatus::Converged);
+  EXPECT_LE((z - problem.target).lpNorm<Eigen::Infinity>(), 1e-8);
+  EXPECT_GT(problem.gauss_newton_models, 0);
+  EXPECT_GT(problem.newton_models, 0);
+}
+
 TEST(GaussNewton, RejectsBadParams) {
   GaussNewtonParams p;
   p.acceptance = 1.0;

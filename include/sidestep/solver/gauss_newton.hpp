@@ -272,6 +272,16 @@ class GaussNewtonSolver {
       }
       const double predicted = -(slope + 0.5 * qp_.curvature(steps_));
       if (!(slope < 0.0) || !(predicted > 0.0)) {
+        if (!gauss_newton && !tried_gauss_newton && std::isfinite(slope) &&
+            std::isfinite(predicted)) {
+          // Newton's model was convex on every face the QP visited but not along the step
+          // (negative curvature across faces), so the step need not descend: Gauss-Newton's
+          // model, which is convex, at the same lm, as for a non-convex QP.
+          ++stats.line_search_backtracks;
+          gauss_newton = tried_gauss_newton = true;
+          problem.rewrite_model(z, y, rho, qp_, ModelCurvature::GaussNewton);
+          continue;
+        }
         // No descent left in floating point: the residual's rounding floor.
         return finish(SolverStatus::MaxIterations);
       }
