@@ -445,6 +445,9 @@ TEST(GaussNewton, BudgetsAndBadDataEndWithTheirStatus) {
 /// "Newton" model is convex but has the gradient's sign flipped, so that its QP step climbs:
 /// a model that is convex on every face the QP visits yet gives no descent, as Newton's
 /// indefinite model can along a step that crosses faces. Gauss-Newton's model is the true one.
+/// (It breaks the solver's contract that the model's gradient at u-bar is grad psi, on
+/// purpose: a real indefinite model's non-descent needs a step across faces, which a small
+/// instance cannot be made to take reliably. Here g'd > 0 and the predicted decrease < 0.)
 struct AscentNewtonModel {
   static constexpr int kNx = 1;
   static constexpr int kNu = 1;
@@ -502,7 +505,90 @@ TEST(GaussNewton, ANewtonStepThatDoesNotDescendIsRetriedWithGaussNewtonsModel) {
   EXPECT_EQ(stats.status, SolverStatus::Converged);
   EXPECT_LE((z - problem.target).lpNorm<Eigen::Infinity>(), 1e-8);
   EXPECT_GT(problem.gauss_newton_models, 0);
-  EXPECT_GT(problem.newton_models, 0);
+  EXPECT_GE(problem.newton_models, 2);  // Newton's model again at each accepted iterate
+  EXPECT_GE(stats.line_search_backtracks, 1);
+}
+
+/// psi(u) = 1/2 ||u - a||^2 in two inputs (one stage, one state that no input moves), whose
+/// "Newton" model has the curvature diag(1, 0.1) and the gradient diag(-1, 0.5) g (the
+/// contract broken on purpose, as above). At a small lm its step descends but overshoots and
+/// is rejected; at lm > 0.8 (for g along (1, 1)) it stops descending. So a solve meets a
+/// non-descending Newton step after rejected trials, whose cost evaluations replaced the
+/// stored rollout of the model's point: rewrite_model may not be used then. Counts the
+/// rewrites made with a replaced rollout, as NmpcProblem would then rewrite from the trial.
+struct OvershootingNewtonModel {
+  static constexpr int kNx = 1;
+  static constexpr int kNu = 2;
+  Eigen::VectorXd target = Eigen::Vector2d(0.25, -0.5);
+  Eigen::VectorXd lower = Eigen::VectorXd::Constant(2, -100.0);
+  Eigen::VectorXd upper = Eigen::VectorXd::Constant(2, 100.0);
+  mutable bool rollout_at_model = false;
+  mutable int stale_rewrites = 0;
+  mutable int gauss_newton_models = 0;  // written by either call
+
+  int num_variables() const { return 2; }
+  int num_constraints() const { return 0; }
+  int horizon() const { return 1; }
+  ConstVectorRef lower_bounds() const { return lower; }
+  ConstVectorRef upper_bounds() const { return upper; }
+  double augmented_cost(ConstVectorRef z, ConstVectorRef, double) const {
+    rollout_at_model = false;
+    return 0.5 * (z - target).squaredNorm();
+  }
+  double augmented_cost_gradient(ConstVectorRef z, ConstVectorRef, double, VectorRef g) const {
+    rollout_at_model = false;
+    g = z - target;
+    return 0.5 * (z - target).squaredNorm();
+  }
+  void constraints(ConstVectorRef, VectorRef) const { rollout_at_model = false; }
+  template <class Qp>
+  double gauss_newton_model(ConstVectorRef z, ConstVectorRef y, double rho, VectorRef grad,
+                            Qp& qp, ModelCurvature curvature) const {
+    const double psi = augmented_cost_gradient(z, y, rho, grad);
+    write(z, qp, curvature);
+    rollout_at_model = true;
+    return psi;
+  }
+  template <class Qp>
+  void rewrite_model(ConstVectorRef z, ConstVectorRef, double, Qp& qp,
+                     ModelCurvature curvature) const {
+    if (!rollout_at_model) ++stale_rewrites;
+    write(z, qp, curvature);
+  }
+  // In u: 1/2 u'Hu + (m - H u-bar)'u, the model's gradient at u-bar being m.
+  template <class Qp>
+  void write(ConstVectorRef z, Qp& qp, ModelCurvature curvature) const {
+    const Eigen::Vector2d g = z - target;
+    Eigen::Matrix2d h = Eigen::Matrix2d::Identity();
+    Eigen::Vector2d m = g;
+    if (curvature == ModelCurvature::Newton) {
+      h(1, 1) = 0.1;
+      m = Eigen::Vector2d(-g(0), 0.5 * g(1));
+    } else {
+      ++gauss_newton_models;
+    }
+    using One = Eigen::Matrix<double, 1, 1>;
+    qp.set_stage(0, One::Ones(), Eigen::Matrix<double, 1, 2>::Zero(), One::Zero(), One::Zero(),
+                 Eigen::Matrix<double, 2, 1>::Zero(), h, One::Zero(),
+                 Eigen::Vector2d(m - h * Eigen::Vector2d(z)));
+    qp.set_terminal(One::Zero(), One::Zero());
+  }
+};
+static_assert(GaussNewtonProblem<OvershootingNewtonModel>);
+
+// A switch to Gauss-Newton's model after rejected trials evaluates the model afresh: the
+// trials' cost evaluations replaced the rollout that rewrite_model would reuse.
+TEST(GaussNewton, AModelSwitchAfterRejectedTrialsEvaluatesTheModelAfresh) {
+  OvershootingNewtonModel problem;
+  GaussNewtonSolver<1, 2> solver(1);
+  Eigen::VectorXd z = problem.target + Eigen::Vector2d(1.0, 1.0);  // g = (1, 1)
+  const Eigen::VectorXd y(0);
+  const PanocStats stats = solver.solve(problem, y, 1.0, z, PanocLimits{1e-10, 1000, 10.0});
+  EXPECT_EQ(stats.status, SolverStatus::Converged);
+  EXPECT_LE((z - problem.target).lpNorm<Eigen::Infinity>(), 1e-9);
+  EXPECT_GT(stats.cost_evaluations, stats.gradient_evaluations);  // trials were rejected
+  EXPECT_GT(problem.gauss_newton_models, 0);
+  EXPECT_EQ(problem.stale_rewrites, 0);
 }
 
 TEST(GaussNewton, RejectsBadParams) {

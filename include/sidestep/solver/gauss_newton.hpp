@@ -43,7 +43,13 @@
 //
 // When Newton's damped model is not convex, the same iterate is tried once with the
 // Gauss-Newton model (convex) at the same lm; only if that step is rejected too does lm
-// grow, by 10 at once, on Newton's model again. Why: the exact model is indefinite at many
+// grow, by 10 at once, on Newton's model again. The same holds when the QP of Newton's
+// model converged (convex on every face it visited) but its step does not descend, which an
+// indefinite model allows along a step that crosses faces (seen on the seed's static replay:
+// the solver had stopped there with MaxIterations, taking it for the rounding floor); that
+// retry never takes the interior start below. (The Gauss-Newton model is rewritten from the
+// stored rollout at z, or evaluated afresh when a rejected trial's cost evaluation replaced
+// it.) Why: the exact model is indefinite at many
 // a step's first iterates (a costate still large along the shifted plan), and the lm that
 // makes it convex (1..15 on the seed's replay) then has to fall by Nielsen's at most 3x per
 // step to the ~1e-6 that the nearly flat late-stage attitude directions need, which is
@@ -219,6 +225,21 @@ class GaussNewtonSolver {
     // iterate); tried_gauss_newton: it was tried at this iterate already.
     bool gauss_newton = false;
     bool tried_gauss_newton = false;
+    // The problem's stored rollout is z's (rewrite_model may reuse it) until a trial's cost
+    // evaluation replaces it.
+    bool rollout_at_z = true;
+    // Gauss-Newton's model at z into qp_, rewritten from the stored rollout when that is z's
+    // and evaluated afresh (the same psi and gradient) when a trial replaced it.
+    auto use_gauss_newton_model = [&] {
+      gauss_newton = tried_gauss_newton = true;
+      if (rollout_at_z) {
+        problem.rewrite_model(z, y, rho, qp_, ModelCurvature::GaussNewton);
+        return;
+      }
+      psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::GaussNewton);
+      ++stats.gradient_evaluations;
+      rollout_at_z = true;
+    };
     BoxLqStart qp_start = BoxLqStart::WarmStart;  // the next QP's
     for (;;) {
       stats.cost = psi;
@@ -250,9 +271,7 @@ class GaussNewtonSolver {
         }
         ++stats.line_search_backtracks;
         if (!gauss_newton && !tried_gauss_newton) {  // Gauss-Newton's model, the same lm
-          // Nothing was evaluated since the model at z: psi and the gradient stand.
-          gauss_newton = tried_gauss_newton = true;
-          problem.rewrite_model(z, y, rho, qp_, ModelCurvature::GaussNewton);
+          use_gauss_newton_model();
           if (stats.iterations == 1 && horizon() >= params_.interior_start_horizon) {
             qp_start = BoxLqStart::Interior;
           }
@@ -271,15 +290,21 @@ class GaussNewtonSolver {
         trial_.template segment<NU>(NU * k) = qp_.inputs()[stage];  // z + d, in the box
       }
       const double predicted = -(slope + 0.5 * qp_.curvature(steps_));
+      // The rounding error of psi (see the ratio test below).
+      const double rounding = 1e3 * std::numeric_limits<double>::epsilon() * std::abs(psi);
       if (!(slope < 0.0) || !(predicted > 0.0)) {
-        if (!gauss_newton && !tried_gauss_newton && std::isfinite(slope) &&
-            std::isfinite(predicted)) {
-          // Newton's model was convex on every face the QP visited but not along the step
-          // (negative curvature across faces), so the step need not descend: Gauss-Newton's
-          // model, which is convex, at the same lm, as for a non-convex QP.
+        // Newton's model can be convex on every face the QP visited and not along the step
+        // (negative curvature across faces), and then the step need not descend. Unless g'd
+        // is within psi's rounding error (the floor below), that is handled as a non-convex
+        // QP: Gauss-Newton's model (convex) at the same lm, then more damping on Newton's.
+        const bool at_floor = !(std::abs(slope) > rounding) || !std::isfinite(predicted);
+        if (!gauss_newton && !at_floor && damping_ < params_.max_damping) {
           ++stats.line_search_backtracks;
-          gauss_newton = tried_gauss_newton = true;
-          problem.rewrite_model(z, y, rho, qp_, ModelCurvature::GaussNewton);
+          if (!tried_gauss_newton) {
+            use_gauss_newton_model();
+            continue;
+          }
+          damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
           continue;
         }
         // No descent left in floating point: the residual's rounding floor.
@@ -287,10 +312,10 @@ class GaussNewtonSolver {
       }
       const double psi_trial = problem.augmented_cost(trial_, y, rho);
       ++stats.cost_evaluations;
+      rollout_at_z = false;
       // Near the solution the predicted decrease falls below the rounding error of psi, and
       // psi - psi_trial is noise: such a step is taken when it does not increase psi by more
       // than that error (Newton's step is then accurate; the residual keeps falling).
-      const double rounding = 1e3 * std::numeric_limits<double>::epsilon() * std::abs(psi);
       double ratio = (psi - psi_trial) / predicted;
       if (predicted <= rounding && psi_trial <= psi + rounding) ratio = 1.0;
       if (!(std::isfinite(psi_trial) && ratio > params_.acceptance)) {
@@ -302,6 +327,7 @@ class GaussNewtonSolver {
           gauss_newton = false;
           psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::Newton);
           ++stats.gradient_evaluations;
+          rollout_at_z = true;
           damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
           continue;
         }
@@ -318,6 +344,7 @@ class GaussNewtonSolver {
       gauss_newton = tried_gauss_newton = false;
       psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::Newton);
       ++stats.gradient_evaluations;
+      rollout_at_z = true;
     }
   }
 

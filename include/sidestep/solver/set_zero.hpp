@@ -7,9 +7,10 @@
 // per stage of a Riccati sweep or of a model write. Assigning a zero column at a time keeps
 // the stores inline. Measured on the seed's static replay at N = 20 (callgrind, one replay):
 // memset ran 83 M of its 2.04 G instructions before StageMatrix stopped clearing its products
-// (stage_matrix.hpp, where the median step fell by 6-18 %) and NmpcProblem's model writes
-// used these, 1 M after; the replay's memcpy calls (9.7 M, from the copies the model write's
-// zeroed-then-assigned Q made) went too.
+// (stage_matrix.hpp has the wall times) and NmpcProblem's model writes used these, 1 M after;
+// the replay's memcpy calls (9.7 M, from the copies the model write's zeroed-then-assigned Q
+// made) went too. For column-major matrices (Eigen's default); a row-major one is zeroed
+// correctly, with strided stores.
 //
 // Header-only; nothing allocates, nothing throws.
 
@@ -28,6 +29,7 @@ inline void set_zero(Eigen::MatrixBase<Derived>& m) noexcept {
 /// A zero matrix of a fixed-size type, made as set_zero does.
 template <class Matrix>
 inline Matrix zeros() noexcept {
+  static_assert(Matrix::ColsAtCompileTime != Eigen::Dynamic, "for fixed-size matrices");
   Matrix m;
   set_zero(m);
   return m;

@@ -22,7 +22,10 @@
 // median NMPC step fell from 193 to 181 us on the seed's static replay at N = 20 and from 246
 // to 217 us on the dynamic one (bench/bench_nmpc.cpp, rows replay/static-obstacle N=20 and
 // replay/dynamic-obstacle N=20; the median of 6 interleaved runs, which varied by up to 15 %,
-// 2026-12-14). The iterates are the same to the bit: the sums are taken in the same order.
+// so the static 6 % is within one run's noise, 2026-12-14); memset's 83 M of the static
+// replay's 2.04 G instructions went (callgrind). The results are the same up to the sign of
+// a zero (0 + (-0) was +0, now -0; equal, and harmless in later sums): the sums are taken in
+// the same order.
 //
 // Header-only; nothing allocates, nothing throws.
 
@@ -57,7 +60,7 @@ class StageMatrix {
         }
       }
     }
-    column_start_[Cols] = static_cast<std::int16_t>(count_);
+    column_start_[static_cast<std::size_t>(Cols)] = static_cast<std::int16_t>(count_);
     sparse_ = 3 * count_ <= Rows * Cols;
   }
 
