@@ -86,15 +86,7 @@ class StageMatrix {
       // Column by column, each column's sum kept in registers and its first term assigned:
       // no zeroing pass over the result (see the header).
       for (int j = 0; j < Cols; ++j) {
-        const int begin = column_start_[static_cast<std::size_t>(j)];
-        const int end = column_start_[static_cast<std::size_t>(j) + 1];
-        auto column = out.col(j);
-        if (begin == end) {
-          column.setZero();
-          continue;
-        }
-        column = entry(begin).value * p.col(entry(begin).row);
-        for (int e = begin + 1; e < end; ++e) column += entry(e).value * p.col(entry(e).row);
+        combine_entries(j, out.col(j), [&p](int row) { return p.col(row); });
       }
     } else {
       out = p.lazyProduct(dense_);
@@ -108,15 +100,7 @@ class StageMatrix {
     Eigen::Matrix<double, Cols, C> out;  // one return path, so it is built in place
     if (sparse_) {
       for (int j = 0; j < Cols; ++j) {  // row j of the result from column j of M
-        const int begin = column_start_[static_cast<std::size_t>(j)];
-        const int end = column_start_[static_cast<std::size_t>(j) + 1];
-        auto row = out.row(j);
-        if (begin == end) {
-          row.setZero();
-          continue;
-        }
-        row = entry(begin).value * n.row(entry(begin).row);
-        for (int e = begin + 1; e < end; ++e) row += entry(e).value * n.row(entry(e).row);
+        combine_entries(j, out.row(j), [&n](int row) { return n.row(row); });
       }
     } else {
       out = dense_.transpose().lazyProduct(n);
@@ -132,6 +116,21 @@ class StageMatrix {
   };
 
   const Entry& entry(int e) const noexcept { return entries_[static_cast<std::size_t>(e)]; }
+
+  /// dst = sum over column j's entries of value * term(row): the first term assigned, the
+  /// rest added (dst is zeroed only when the column has no entry). dst is a block of the
+  /// result (a column or a row), term(row) the matching column or row of the other factor.
+  template <class Dst, class Term>
+  void combine_entries(int j, Dst dst, const Term& term) const noexcept {
+    const int begin = column_start_[static_cast<std::size_t>(j)];
+    const int end = column_start_[static_cast<std::size_t>(j) + 1];
+    if (begin == end) {
+      dst.setZero();
+      return;
+    }
+    dst = entry(begin).value * term(entry(begin).row);
+    for (int e = begin + 1; e < end; ++e) dst += entry(e).value * term(entry(e).row);
+  }
 
   Dense dense_;
   /// Non-zeros in column-major order; column j's are entries_[column_start_[j]] up to
