@@ -663,5 +663,58 @@ TEST(NmpcProblem, ModelGradientIsExactWithActiveConstraintsAndExactForLinearDyna
   }
 }
 
+/// Every entry the two recorded models hold is the same (==, not within a tolerance).
+template <int NX, int NU>
+bool same_model(const RecordedModel<NX, NU>& m1, const RecordedModel<NX, NU>& m2) {
+  return m1.a == m2.a && m1.b == m2.b && m1.c == m2.c && m1.q == m2.q && m1.s == m2.s &&
+         m1.r == m2.r && m1.q_linear == m2.q_linear && m1.r_linear == m2.r_linear &&
+         m1.q_terminal == m2.q_terminal && m1.q_terminal_linear == m2.q_terminal_linear;
+}
+
+// The Gauss-Newton solver rewrites the model at its iterate after cost evaluations at trial
+// points: rewrite_model must write what a fresh gauss_newton_model call at the iterate
+// writes, with either curvature, however far the trials were; predicted_states() still
+// follows the last evaluation. (With the trials' rollout in place of the iterate's, the
+// active spheres, their offsets and the attitudes of the dynamics' curvature would differ.)
+TEST(NmpcProblem, RewriteModelIsUndisturbedByCostEvaluationsAtOtherPoints) {
+  std::mt19937 rng(73);
+  const auto model = thrust_attitude(Integrator::Euler);
+  auto problem = make_problem(model, 3);
+  const auto x0 = random_state<ThrustAttitude::State>(rng);
+  problem.set_initial_state(x0);
+  const auto targets = random_targets(rng);
+  for (int k = 0; k <= kHorizon; ++k) problem.set_reference(k, targets[k]);
+  const Eigen::VectorXd z = random_inputs(problem.lower_bounds(), problem.upper_bounds(), rng);
+  const auto spheres = spheres_near(simulate(model, x0, z), 3, true, 0.05, 0.05, rng);
+  problem.set_obstacles(spheres, kTimeNow, 0.05);
+  const Eigen::VectorXd y = Eigen::VectorXd::Constant(problem.num_constraints(), 0.5);
+  const double rho = 10.0;
+  Eigen::VectorXd c(problem.num_constraints());
+  problem.constraints(z, c);
+  ASSERT_GT(((y + rho * c).array() > 0.0).count(), 0) << "some constraints must be active";
+  const Eigen::VectorXd trial = random_inputs(problem.lower_bounds(), problem.upper_bounds(), rng);
+  const auto trial_states = simulate(model, x0, trial);
+  const ModelCurvature curvatures[] = {ModelCurvature::Newton, ModelCurvature::GaussNewton};
+  for (const ModelCurvature curvature : curvatures) {
+    const ModelCurvature other = curvature == ModelCurvature::Newton
+                                     ? ModelCurvature::GaussNewton
+                                     : ModelCurvature::Newton;
+    RecordedModel<8, 3> fresh(kHorizon), rewritten(kHorizon);
+    Eigen::VectorXd gradient(z.size());
+    problem.gauss_newton_model(z, y, rho, gradient, fresh, curvature);
+    problem.gauss_newton_model(z, y, rho, gradient, rewritten, other);
+    problem.augmented_cost(trial, y, rho);
+    problem.constraints(trial, c);
+    problem.cost(trial);
+    for (int k = 0; k <= kHorizon; ++k) {
+      EXPECT_LE((problem.predicted_states()[k] - trial_states[k]).norm(),
+                1e-12 * (1.0 + trial_states[k].norm()))
+          << "stage " << k;
+    }
+    problem.rewrite_model(z, y, rho, rewritten, curvature);
+    EXPECT_TRUE(same_model(fresh, rewritten));
+  }
+}
+
 }  // namespace
 }  // namespace sidestep

@@ -441,25 +441,15 @@ TEST(GaussNewton, BudgetsAndBadDataEndWithTheirStatus) {
             SolverStatus::Infeasible);
 }
 
-/// psi(u) = 1/2 ||u - a||^2 over the box [-1, 1]^N (one state that no input moves), whose
-/// "Newton" model is convex but has the gradient's sign flipped, so that its QP step climbs:
-/// a model that is convex on every face the QP visits yet gives no descent, as Newton's
-/// indefinite model can along a step that crosses faces. Gauss-Newton's model is the true one.
-/// (It breaks the solver's contract that the model's gradient at u-bar is grad psi, on
-/// purpose: a real indefinite model's non-descent needs a step across faces, which a small
-/// instance cannot be made to take reliably. Here g'd > 0 and the predicted decrease < 0.)
-struct AscentNewtonModel {
-  static constexpr int kNx = 1;
-  static constexpr int kNu = 1;
+/// psi(u) = 1/2 ||u - a||^2 over a box, with no constraints: the two test models below are
+/// this with a quadratic model of their own.
+struct DistanceToTarget {
   Eigen::VectorXd target;  // a, inside the box
-  Eigen::VectorXd lower = -Eigen::VectorXd::Ones(target.size());
-  Eigen::VectorXd upper = Eigen::VectorXd::Ones(target.size());
-  mutable int newton_models = 0;
-  mutable int gauss_newton_models = 0;
+  Eigen::VectorXd lower;
+  Eigen::VectorXd upper;
 
   int num_variables() const { return static_cast<int>(target.size()); }
   int num_constraints() const { return 0; }
-  int horizon() const { return num_variables(); }
   ConstVectorRef lower_bounds() const { return lower; }
   ConstVectorRef upper_bounds() const { return upper; }
   double augmented_cost(ConstVectorRef z, ConstVectorRef, double) const {
@@ -470,6 +460,25 @@ struct AscentNewtonModel {
     return 0.5 * (z - target).squaredNorm();
   }
   void constraints(ConstVectorRef, VectorRef) const {}
+};
+
+/// DistanceToTarget in N stages of one input (one state that no input moves), over
+/// [-1, 1]^N, whose "Newton" model is convex but has the gradient's sign flipped, so that its
+/// QP step climbs: a model that is convex on every face the QP visits yet gives no descent,
+/// as Newton's indefinite model can along a step that crosses faces. Gauss-Newton's model is
+/// the true one. (It breaks the solver's contract that the model's gradient at u-bar is
+/// grad psi, on purpose: a real indefinite model's non-descent needs a step across faces,
+/// which a small instance cannot be made to take reliably. Here g'd > 0 and the predicted
+/// decrease < 0.)
+struct AscentNewtonModel : DistanceToTarget {
+  static constexpr int kNx = 1;
+  static constexpr int kNu = 1;
+  mutable int newton_models = 0;
+  mutable int gauss_newton_models = 0;
+
+  explicit AscentNewtonModel(Eigen::VectorXd a)
+      : DistanceToTarget{a, -Eigen::VectorXd::Ones(a.size()), Eigen::VectorXd::Ones(a.size())} {}
+  int horizon() const { return num_variables(); }
   template <class Qp>
   double gauss_newton_model(ConstVectorRef z, ConstVectorRef y, double rho, VectorRef grad,
                             Qp& qp, ModelCurvature curvature) const {
@@ -497,7 +506,7 @@ static_assert(GaussNewtonProblem<AscentNewtonModel>);
 // retried with Gauss-Newton's model at the same iterate, not taken for the rounding floor:
 // the solve reaches the minimiser instead of stopping at the start with MaxIterations.
 TEST(GaussNewton, ANewtonStepThatDoesNotDescendIsRetriedWithGaussNewtonsModel) {
-  AscentNewtonModel problem{Eigen::VectorXd::LinSpaced(6, -0.5, 0.75)};
+  AscentNewtonModel problem(Eigen::VectorXd::LinSpaced(6, -0.5, 0.75));
   GaussNewtonSolver<1, 1> solver(problem.horizon());
   Eigen::VectorXd z = Eigen::VectorXd::Zero(problem.num_variables());
   const Eigen::VectorXd y(0);
@@ -509,50 +518,37 @@ TEST(GaussNewton, ANewtonStepThatDoesNotDescendIsRetriedWithGaussNewtonsModel) {
   EXPECT_GE(stats.line_search_backtracks, 1);
 }
 
-/// psi(u) = 1/2 ||u - a||^2 in two inputs (one stage, one state that no input moves), whose
+/// DistanceToTarget in two inputs (one stage, one state that no input moves), whose
 /// "Newton" model has the curvature diag(1, 0.1) and the gradient diag(-1, 0.5) g (the
 /// contract broken on purpose, as above). At a small lm its step descends but overshoots and
 /// is rejected; at lm > 0.8 (for g along (1, 1)) it stops descending. So a solve meets a
-/// non-descending Newton step after rejected trials, whose cost evaluations replaced the
-/// stored rollout of the model's point: rewrite_model may not be used then. Counts the
-/// rewrites made with a replaced rollout, as NmpcProblem would then rewrite from the trial.
-struct OvershootingNewtonModel {
+/// non-descending Newton step after rejected trials and switches models by rewrite_model,
+/// with trial evaluations in between. Counts the rewrites at a point other than that of the
+/// last gauss_newton_model call, which the contract forbids.
+struct OvershootingNewtonModel : DistanceToTarget {
   static constexpr int kNx = 1;
   static constexpr int kNu = 2;
-  Eigen::VectorXd target = Eigen::Vector2d(0.25, -0.5);
-  Eigen::VectorXd lower = Eigen::VectorXd::Constant(2, -100.0);
-  Eigen::VectorXd upper = Eigen::VectorXd::Constant(2, 100.0);
-  mutable bool rollout_at_model = false;
-  mutable int stale_rewrites = 0;
+  mutable Eigen::Vector2d model_point = Eigen::Vector2d::Constant(std::numeric_limits<double>::quiet_NaN());
+  mutable int misplaced_rewrites = 0;
+  mutable int rewrites = 0;
   mutable int gauss_newton_models = 0;  // written by either call
 
-  int num_variables() const { return 2; }
-  int num_constraints() const { return 0; }
+  OvershootingNewtonModel()
+      : DistanceToTarget{Eigen::Vector2d(0.25, -0.5), Eigen::VectorXd::Constant(2, -100.0),
+                         Eigen::VectorXd::Constant(2, 100.0)} {}
   int horizon() const { return 1; }
-  ConstVectorRef lower_bounds() const { return lower; }
-  ConstVectorRef upper_bounds() const { return upper; }
-  double augmented_cost(ConstVectorRef z, ConstVectorRef, double) const {
-    rollout_at_model = false;
-    return 0.5 * (z - target).squaredNorm();
-  }
-  double augmented_cost_gradient(ConstVectorRef z, ConstVectorRef, double, VectorRef g) const {
-    rollout_at_model = false;
-    g = z - target;
-    return 0.5 * (z - target).squaredNorm();
-  }
-  void constraints(ConstVectorRef, VectorRef) const { rollout_at_model = false; }
   template <class Qp>
   double gauss_newton_model(ConstVectorRef z, ConstVectorRef y, double rho, VectorRef grad,
                             Qp& qp, ModelCurvature curvature) const {
-    const double psi = augmented_cost_gradient(z, y, rho, grad);
+    model_point = z;
     write(z, qp, curvature);
-    rollout_at_model = true;
-    return psi;
+    return augmented_cost_gradient(z, y, rho, grad);
   }
   template <class Qp>
   void rewrite_model(ConstVectorRef z, ConstVectorRef, double, Qp& qp,
                      ModelCurvature curvature) const {
-    if (!rollout_at_model) ++stale_rewrites;
+    ++rewrites;
+    if (z != model_point) ++misplaced_rewrites;
     write(z, qp, curvature);
   }
   // In u: 1/2 u'Hu + (m - H u-bar)'u, the model's gradient at u-bar being m.
@@ -576,9 +572,10 @@ struct OvershootingNewtonModel {
 };
 static_assert(GaussNewtonProblem<OvershootingNewtonModel>);
 
-// A switch to Gauss-Newton's model after rejected trials evaluates the model afresh: the
-// trials' cost evaluations replaced the rollout that rewrite_model would reuse.
-TEST(GaussNewton, AModelSwitchAfterRejectedTrialsEvaluatesTheModelAfresh) {
+// After rejected trials a model switch rewrites the model at the iterate (the problem keeps
+// the iterate's rollout apart from the trials': NmpcProblem's test
+// RewriteModelIsUndisturbedByCostEvaluationsAtOtherPoints), and the solve converges.
+TEST(GaussNewton, AModelSwitchAfterRejectedTrialsRewritesTheModelAtTheIterate) {
   OvershootingNewtonModel problem;
   GaussNewtonSolver<1, 2> solver(1);
   Eigen::VectorXd z = problem.target + Eigen::Vector2d(1.0, 1.0);  // g = (1, 1)
@@ -588,7 +585,8 @@ TEST(GaussNewton, AModelSwitchAfterRejectedTrialsEvaluatesTheModelAfresh) {
   EXPECT_LE((z - problem.target).lpNorm<Eigen::Infinity>(), 1e-9);
   EXPECT_GT(stats.cost_evaluations, stats.gradient_evaluations);  // trials were rejected
   EXPECT_GT(problem.gauss_newton_models, 0);
-  EXPECT_EQ(problem.stale_rewrites, 0);
+  EXPECT_GT(problem.rewrites, 0);
+  EXPECT_EQ(problem.misplaced_rewrites, 0);
 }
 
 TEST(GaussNewton, RejectsBadParams) {

@@ -159,6 +159,7 @@ class NmpcProblem {
     lower_ = input_min.replicate(horizon, 1);
     upper_ = input_max.replicate(horizon, 1);
     states_.assign(horizon + 1, State::Zero());
+    trial_states_.assign(horizon + 1, State::Zero());
     references_.assign(horizon + 1, Eigen::Vector3d::Zero());
     state_gradients_.assign(horizon + 1, State::Zero());
     costates_.assign(horizon + 1, State::Zero());
@@ -197,7 +198,7 @@ class NmpcProblem {
   // ---- per-solve data (allocation-free) ----
 
   /// x_0, the state the prediction starts from.
-  void set_initial_state(const State& x0) { states_[0] = x0; }
+  void set_initial_state(const State& x0) { states_[0] = trial_states_[0] = x0; }
   const State& initial_state() const { return states_[0]; }
 
   /// The same target position p* (m) for every stage k = 0..N.
@@ -254,7 +255,9 @@ class NmpcProblem {
   }
 
   // ---- evaluations (AlmProblem; const, allocation-free, never throw) ----
-  // Each one simulates from x_0 and leaves x_0..x_N in predicted_states().
+  // Each one simulates from x_0 and leaves x_0..x_N in predicted_states(). The evaluations
+  // without Jacobians (cost, augmented_cost, constraints) keep their rollout apart from the
+  // last one with Jacobians, so that rewrite_model can follow cost evaluations at trials.
   // y must hold num_constraints() multipliers (>= 0); rho > 0.
 
   /// f(z), the plain cost.
@@ -263,14 +266,14 @@ class NmpcProblem {
   /// psi(z; y, rho); equals f(z) when m == 0. No Jacobians are computed.
   double augmented_cost(ConstVectorRef z, ConstVectorRef y, double rho) const {
     const double f = rollout(z);
-    return f + penalty<false>(y, rho);
+    return f + penalty<false>(trial_states_, y, rho);
   }
 
   /// Writes grad psi (n) to `grad` and returns psi(z; y, rho).
   double augmented_cost_gradient(ConstVectorRef z, ConstVectorRef y, double rho,
                                  VectorRef grad) const {
     const double f = rollout_with_jacobians(z);
-    const double psi = f + penalty<true>(y, rho);
+    const double psi = f + penalty<true>(states_, y, rho);
     adjoint_sweep(z, grad);
     return psi;
   }
@@ -279,7 +282,7 @@ class NmpcProblem {
   void constraints(ConstVectorRef z, VectorRef c) const {
     rollout(z);
     for (int k = 1; k <= horizon_; ++k) {
-      const Eigen::Vector3d p = states_[k].template head<3>();
+      const Eigen::Vector3d p = trial_states_[k].template head<3>();
       for (int j = 0; j < num_spheres_; ++j) {
         const int i = constraint_index(k, j);
         c(i) = keep_out_radius_sq_[j] - (p - stage_centers_[i]).squaredNorm();
@@ -306,15 +309,16 @@ class NmpcProblem {
                             Qp& qp,
                             ModelCurvature curvature = ModelCurvature::Newton) const {
     const double f = rollout_with_jacobians(z);
-    const double psi = f + penalty<true>(y, rho);
+    const double psi = f + penalty<true>(states_, y, rho);
     adjoint_sweep(z, grad);
     rewrite_model(z, y, rho, qp, curvature);
     return psi;
   }
 
   /// Writes the model of the last gauss_newton_model call again, with `curvature`, from
-  /// the rollout, Jacobians and gradients that call stored: z, y and rho must be the same,
-  /// and no other evaluation (augmented_cost, ...) may have come in between.
+  /// the rollout, Jacobians and gradients that call stored: z, y and rho must be the same.
+  /// Evaluations without Jacobians since (augmented_cost, cost, constraints) do not touch
+  /// what it reads; one with Jacobians (augmented_cost_gradient) does.
   template <class Qp>
   void rewrite_model(ConstVectorRef z, ConstVectorRef y, double rho, Qp& qp,
                      ModelCurvature curvature) const {
@@ -370,7 +374,9 @@ class NmpcProblem {
   const Input& input_scaling() const { return input_scaling_; }
 
   /// x_0..x_N (N + 1 states) of the last evaluation, for logging and the warm start.
-  std::span<const State> predicted_states() const { return states_; }
+  std::span<const State> predicted_states() const {
+    return last_rollout_plain_ ? trial_states_ : states_;
+  }
 
   // ---- warm start between controller steps ----
 
@@ -425,9 +431,8 @@ class NmpcProblem {
     use_input_scaling_ = true;
   }
 
-  /// l_k (k < N) or Phi (k == N) at the stored state x_k; u enters only through l_k.
-  double state_cost(int k, double position_weight, double velocity_weight) const {
-    const State& x = states_[k];
+  /// l_k (k < N) or Phi (k == N) at x = x_k; u enters only through l_k.
+  double state_cost(const State& x, int k, double position_weight, double velocity_weight) const {
     return position_weight * (x.template head<3>() - references_[k]).squaredNorm() +
            velocity_weight * x.template segment<3>(3).squaredNorm();
   }
@@ -436,19 +441,21 @@ class NmpcProblem {
     return weights_.input * (u - input_reference_).squaredNorm();
   }
 
-  double terminal_cost() const {
-    return state_cost(horizon_, weights_.terminal_position, weights_.terminal_velocity);
+  double terminal_cost(const State& x_n) const {
+    return state_cost(x_n, horizon_, weights_.terminal_position, weights_.terminal_velocity);
   }
 
-  /// Simulates x_1..x_N from x_0 and returns f(z).
+  /// Simulates x_1..x_N from x_0 into trial_states_ and returns f(z).
   double rollout(ConstVectorRef z) const {
+    std::vector<State>& x = trial_states_;
     double f = 0.0;
     for (int k = 0; k < horizon_; ++k) {
       const Input u = input(z, k);
-      f += state_cost(k, weights_.position, weights_.velocity) + input_cost(u);
-      states_[k + 1] = model_.step(states_[k], u);
+      f += state_cost(x[k], k, weights_.position, weights_.velocity) + input_cost(u);
+      x[k + 1] = model_.step(x[k], u);
     }
-    return f + terminal_cost();
+    last_rollout_plain_ = true;
+    return f + terminal_cost(x[horizon_]);
   }
 
   /// d l_k / dx_k (k < N) or dPhi/dx_N (k == N) at the stored state x_k.
@@ -466,12 +473,13 @@ class NmpcProblem {
     double f = 0.0;
     for (int k = 0; k < horizon_; ++k) {
       const Input u = input(z, k);
-      f += state_cost(k, weights_.position, weights_.velocity) + input_cost(u);
+      f += state_cost(states_[k], k, weights_.position, weights_.velocity) + input_cost(u);
       if (k > 0) store_state_cost_gradient(k, weights_.position, weights_.velocity);
       step_with_jacobians(k, u);
     }
     store_state_cost_gradient(horizon_, weights_.terminal_position, weights_.terminal_velocity);
-    return f + terminal_cost();
+    last_rollout_plain_ = false;
+    return f + terminal_cost(states_[horizon_]);
   }
 
   void step_with_jacobians(int k, const Input& u) const {
@@ -542,16 +550,16 @@ class NmpcProblem {
     return q;
   }
 
-  /// The augmented-Lagrangian term 1/(2 rho) sum_i (max(0, y_i + rho c_i)^2 - y_i^2) at the
-  /// stored states. With kAddGradient it also adds, per stage k, the gradient of that term
-  /// with respect to p_k, sum_j mu_kj dc_kj/dp_k = -2 sum_j mu_kj (p_k - c_kj), into the
-  /// stored state-cost gradient.
+  /// The augmented-Lagrangian term 1/(2 rho) sum_i (max(0, y_i + rho c_i)^2 - y_i^2) at
+  /// the states x (x_0..x_N). With kAddGradient it also adds, per stage k, the gradient of
+  /// that term with respect to p_k, sum_j mu_kj dc_kj/dp_k = -2 sum_j mu_kj (p_k - c_kj),
+  /// into the stored state-cost gradient.
   template <bool kAddGradient>
-  double penalty(ConstVectorRef y, double rho) const {
+  double penalty(const std::vector<State>& x, ConstVectorRef y, double rho) const {
     if (num_spheres_ == 0) return 0.0;
     double sum = 0.0;
     for (int k = 1; k <= horizon_; ++k) {
-      const Eigen::Vector3d p = states_[k].template head<3>();
+      const Eigen::Vector3d p = x[k].template head<3>();
       Eigen::Vector3d gradient = Eigen::Vector3d::Zero();
       for (int j = 0; j < num_spheres_; ++j) {
         const int i = constraint_index(k, j);
@@ -610,7 +618,9 @@ class NmpcProblem {
   std::vector<Eigen::Vector3d> references_;        // N + 1: p*_k (m)
   std::vector<double> keep_out_radius_sq_;         // capacity: (r_j + r_s)^2 (m^2)
   std::vector<Eigen::Vector3d> stage_centers_;     // N capacity, at constraint_index(k, j): c_j(t0 + k ts) (m)
-  mutable std::vector<State> states_;              // N + 1: x_0..x_N
+  mutable std::vector<State> states_;              // N + 1: x_0..x_N of the last evaluation with Jacobians
+  mutable std::vector<State> trial_states_;        // N + 1: x_0..x_N of the last one without
+  mutable bool last_rollout_plain_ = false;        // the last evaluation was one without Jacobians
   mutable std::vector<StateMatrix> state_jacobians_;  // N: A_k (nx x nx)
   mutable std::vector<InputMatrix> input_jacobians_;  // N: B_k (nx x nu)
   mutable std::vector<State> costates_;            // N + 1: lambda_k = dpsi/dx_k (index 0 unused), by the adjoint sweep

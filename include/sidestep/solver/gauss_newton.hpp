@@ -155,7 +155,8 @@ inline void validate(const GaussNewtonParams& params) {
 /// set_terminal), returning psi and writing grad psi. The model is Newton's or
 /// Gauss-Newton's as asked (a problem whose Newton model is its Gauss-Newton model may
 /// ignore the argument); the Gauss-Newton one must be convex. rewrite_model writes the
-/// last such model again with the other curvature, at the same point, reusing its rollout.
+/// last such model again with the other curvature, at the same point, reusing its rollout:
+/// augmented_cost calls at other points (the solver's trials) may come in between.
 template <class P>
 concept GaussNewtonProblem =
     AlmProblem<P> && requires(const P& p, ConstVectorRef z, ConstVectorRef y, double rho,
@@ -225,20 +226,18 @@ class GaussNewtonSolver {
     // iterate); tried_gauss_newton: it was tried at this iterate already.
     bool gauss_newton = false;
     bool tried_gauss_newton = false;
-    // The problem's stored rollout is z's (rewrite_model may reuse it) until a trial's cost
-    // evaluation replaces it.
-    bool rollout_at_z = true;
-    // Gauss-Newton's model at z into qp_, rewritten from the stored rollout when that is z's
-    // and evaluated afresh (the same psi and gradient) when a trial replaced it.
-    auto use_gauss_newton_model = [&] {
-      gauss_newton = tried_gauss_newton = true;
-      if (rollout_at_z) {
+    // After a Newton QP that gave no usable step (its model not convex, or no descent):
+    // Gauss-Newton's model at the same iterate and lm when not tried here yet (returns
+    // true), else more damping.
+    auto retry = [&] {
+      ++stats.line_search_backtracks;
+      if (!tried_gauss_newton) {
+        gauss_newton = tried_gauss_newton = true;
         problem.rewrite_model(z, y, rho, qp_, ModelCurvature::GaussNewton);
-        return;
+        return true;
       }
-      psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::GaussNewton);
-      ++stats.gradient_evaluations;
-      rollout_at_z = true;
+      damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
+      return false;
     };
     BoxLqStart qp_start = BoxLqStart::WarmStart;  // the next QP's
     for (;;) {
@@ -269,15 +268,9 @@ class GaussNewtonSolver {
         if (!std::isfinite(psi) || damping_ >= params_.max_damping) {
           return finish(SolverStatus::NotFinite);
         }
-        ++stats.line_search_backtracks;
-        if (!gauss_newton && !tried_gauss_newton) {  // Gauss-Newton's model, the same lm
-          use_gauss_newton_model();
-          if (stats.iterations == 1 && horizon() >= params_.interior_start_horizon) {
-            qp_start = BoxLqStart::Interior;
-          }
-          continue;
+        if (retry() && stats.iterations == 1 && horizon() >= params_.interior_start_horizon) {
+          qp_start = BoxLqStart::Interior;
         }
-        damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
         continue;
       }
       // Predicted decrease of the damped model, m(u-bar) - m(u*) = -(g'd + 1/2 d'Hd), from
@@ -299,12 +292,7 @@ class GaussNewtonSolver {
         // QP: Gauss-Newton's model (convex) at the same lm, then more damping on Newton's.
         const bool at_floor = !(std::abs(slope) > rounding) || !std::isfinite(predicted);
         if (!gauss_newton && !at_floor && damping_ < params_.max_damping) {
-          ++stats.line_search_backtracks;
-          if (!tried_gauss_newton) {
-            use_gauss_newton_model();
-            continue;
-          }
-          damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
+          retry();
           continue;
         }
         // No descent left in floating point: the residual's rounding floor.
@@ -312,7 +300,6 @@ class GaussNewtonSolver {
       }
       const double psi_trial = problem.augmented_cost(trial_, y, rho);
       ++stats.cost_evaluations;
-      rollout_at_z = false;
       // Near the solution the predicted decrease falls below the rounding error of psi, and
       // psi - psi_trial is noise: such a step is taken when it does not increase psi by more
       // than that error (Newton's step is then accurate; the residual keeps falling).
@@ -322,12 +309,9 @@ class GaussNewtonSolver {
         ++stats.line_search_backtracks;
         if (gauss_newton) {
           // Gauss-Newton's step failed as well: back to Newton's model, damped as it would
-          // have been had Gauss-Newton's not been tried. The trial's cost evaluation
-          // replaced the problem's rollout, so the model at z is evaluated afresh.
+          // have been had Gauss-Newton's not been tried.
           gauss_newton = false;
-          psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::Newton);
-          ++stats.gradient_evaluations;
-          rollout_at_z = true;
+          problem.rewrite_model(z, y, rho, qp_, ModelCurvature::Newton);
           damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
           continue;
         }
@@ -344,7 +328,6 @@ class GaussNewtonSolver {
       gauss_newton = tried_gauss_newton = false;
       psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::Newton);
       ++stats.gradient_evaluations;
-      rollout_at_z = true;
     }
   }
 
