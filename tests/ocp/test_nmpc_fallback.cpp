@@ -142,5 +142,35 @@ TEST(NmpcWarmStart, ThePenaltyFallsByOneFactorPerStep) {
   EXPECT_EQ(nmpc.last_stats().penalty, alm.initial_penalty);
 }
 
+/// At rest at (0, 0, 5), `depth` (m) inside the keep-out shell of a sphere right below it
+/// (radius 2 m, margin 0.5 m): with explicit Euler p_1 = p_0 whatever the inputs.
+Sphere sphere_below(double depth) {
+  return Sphere{Eigen::Vector3d(0.0, 0.0, 5.0 - 2.5 + depth), Eigen::Vector3d::Zero(), 2.0};
+}
+State at_rest() {
+  State x = State::Zero();
+  x(2) = 5.0;
+  return x;
+}
+
+// An estimate just inside a shell (0.5 mm): stage 1 cannot leave it, since no input moves
+// p_1 = p_0 + ts v_0, but stage 2 can. The solve converges (stage 1's constraint is relaxed
+// to where the state takes it, NmpcProblem) and every later stage keeps out; SPEC 1's
+// problem as stated has no solution here, and the ALM used to raise rho until its budget.
+TEST(NmpcInfeasibleStart, AFirstStageNoInputCanTakeOutOfAShellDoesNotStopTheSolve) {
+  const NmpcParams p = params(1);
+  Nmpc<ThrustAttitude> nmpc(ThrustAttitude{}, p);
+  const std::vector<Sphere> spheres{sphere_below(5e-4)};
+  const ControlCommand command = nmpc.step(at_rest(), 0.0, kTarget, spheres);
+  EXPECT_EQ(command.status, SolverStatus::Converged);
+  EXPECT_EQ(command.fallback, FallbackKind::None);
+  const std::vector<Eigen::Vector3d> plan(command.predicted_positions.begin() + 1,
+                                          command.predicted_positions.end());
+  EXPECT_GT(shell_violation(command.predicted_positions, spheres[0], p.safety_margin), 0.0)
+      << "stage 1 is inside";
+  EXPECT_LE(shell_violation(plan, spheres[0], p.safety_margin), p.constraint_tolerance)
+      << "stages 2..N keep out";
+}
+
 }  // namespace
 }  // namespace sidestep

@@ -106,13 +106,23 @@ double naive_cost(const DiscreteModel<Model>& model, const typename Model::State
          w.terminal_velocity * v.squaredNorm();
 }
 
-/// c_{kj} = (r_j + r_s)^2 - ||p_k - c_j(t0 + k ts)||^2, laid out k-major.
+/// Whether p_1 is the same for another u_0 (then no input moves it: explicit Euler).
+template <class Model>
+bool first_position_fixed(const DiscreteModel<Model>& model, const typename Model::State& x0) {
+  const typename Model::Input u = model.model().hover_input();
+  const typename Model::Input other = u + Model::Input::Constant(0.1);
+  return model.step(x0, u).template head<3>() == model.step(x0, other).template head<3>();
+}
+
+/// c_{kj} = (r_j + r_s)^2 - ||p_k - c_j(t0 + k ts)||^2, laid out k-major; min(c_1j, 0) at
+/// stage 1 where p_1 depends on no input (NmpcProblem's header).
 template <class Model>
 Eigen::VectorXd naive_constraints(const DiscreteModel<Model>& model,
                                   const typename Model::State& x0, const Eigen::VectorXd& z,
                                   const std::vector<Sphere>& spheres, double t0,
                                   double safety_margin) {
   const auto x = simulate(model, x0, z);
+  const bool fixed = first_position_fixed(model, x0);
   const int m = static_cast<int>(spheres.size());
   Eigen::VectorXd c(kHorizon * m);
   for (int k = 1; k <= kHorizon; ++k) {
@@ -120,8 +130,9 @@ Eigen::VectorXd naive_constraints(const DiscreteModel<Model>& model,
     for (int j = 0; j < m; ++j) {
       const Sphere& s = spheres[j];
       const Eigen::Vector3d center = s.center + t * s.velocity;
-      c((k - 1) * m + j) = std::pow(s.radius + safety_margin, 2) -
+      const double value = std::pow(s.radius + safety_margin, 2) -
                            (x[k].template head<3>() - center).squaredNorm();
+      c((k - 1) * m + j) = k == 1 && fixed ? std::min(value, 0.0) : value;
     }
   }
   return c;
@@ -444,7 +455,7 @@ TEST(NmpcProblem, ConstraintsMatchSphereDistancesAtPredictedCentres) {
 // WHEN the constraints are evaluated
 // THEN stage k uses the centre at t0 + k ts, i.e. c_k = (r + r_s)^2 - (2 + 0.1 k)^2.
 TEST(NmpcProblem, StageKUsesSphereCentreAtTimeT0PlusKTs) {
-  auto problem = make_problem(double_integrator(Integrator::Euler), 1);
+  auto problem = make_problem(double_integrator(Integrator::Exact), 1);
   problem.set_initial_state(DoubleIntegrator::State::Zero());
   Sphere sphere;
   sphere.center = Eigen::Vector3d::Zero();
@@ -456,6 +467,36 @@ TEST(NmpcProblem, StageKUsesSphereCentreAtTimeT0PlusKTs) {
   ASSERT_EQ(c.size(), kHorizon);
   for (int k = 1; k <= kHorizon; ++k) {
     EXPECT_NEAR(c(k - 1), 9.0 - std::pow(2.0 + 0.1 * k, 2), 1e-12) << "stage " << k;
+  }
+}
+
+// A stage whose position no input changes is data: p_1 = p_0 + ts v_0 with explicit Euler.
+// Where it is inside a shell (c_1 > 0 for every z) its constraint reads min(c_1, 0) = 0, so
+// the problem keeps a solution; later stages, and stage 1 where u_0 moves p_1 (RK4, the
+// double integrator's exact discretisation), are as SPEC 1 states them.
+TEST(NmpcProblem, AStageNoInputMovesIsRelaxedToWhereTheStateTakesIt) {
+  EXPECT_TRUE(make_problem(thrust_attitude(Integrator::Euler), 1).first_stage_fixed());
+  EXPECT_FALSE(make_problem(thrust_attitude(Integrator::Rk4), 1).first_stage_fixed());
+  EXPECT_TRUE(make_problem(double_integrator(Integrator::Euler), 1).first_stage_fixed());
+  EXPECT_FALSE(make_problem(double_integrator(Integrator::Exact), 1).first_stage_fixed());
+  // At rest 2 cm inside the keep-out shell of a sphere below (keep-out radius 2.5 m).
+  const Sphere sphere{Eigen::Vector3d(0.0, 0.0, -2.48), Eigen::Vector3d::Zero(), 2.0};
+  for (const Integrator integrator : {Integrator::Euler, Integrator::Rk4}) {
+    SCOPED_TRACE(integrator == Integrator::Euler ? "euler" : "rk4");
+    const auto model = thrust_attitude(integrator);
+    auto problem = make_problem(model, 1);
+    const ThrustAttitude::State x0 = ThrustAttitude::State::Zero();
+    problem.set_initial_state(x0);
+    ASSERT_EQ(problem.set_obstacles(std::span<const Sphere>(&sphere, 1), 0.0, 0.5), 1);
+    const Eigen::VectorXd z = model.model().hover_input().replicate(kHorizon, 1);
+    Eigen::VectorXd c(problem.num_constraints());
+    problem.constraints(z, c);
+    const double stage_one = 2.5 * 2.5 - std::pow(2.48, 2);  // p_1 = p_0 at hover from rest
+    EXPECT_NEAR(c(0), integrator == Integrator::Euler ? 0.0 : stage_one, 1e-9);
+    const Eigen::VectorXd reference =
+        naive_constraints(model, x0, z, std::vector<Sphere>{sphere}, 0.0, 0.5);
+    EXPECT_LE((c - reference).lpNorm<Eigen::Infinity>(), 1e-12);
+    EXPECT_GT(reference.tail(kHorizon - 1).minCoeff(), 0.0) << "hovering stays inside";
   }
 }
 

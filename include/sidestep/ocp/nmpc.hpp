@@ -153,6 +153,12 @@ class Nmpc final : public Controller<Model> {
     }
 
     last_stats_ = solver_.solve(problem_, inputs_);
+    // A failed solve's multipliers are kept when its plan is (fallback() below). On a
+    // problem with no solution they grow without bound (y 2e8, rho at its cap on the
+    // dynamic-obstacle run) and the solves after it pay in iterations (37 of that run's 500
+    // steps use the whole budget). Forgetting them after every failed solve was tried and
+    // is unsafe: the 16-sphere field of bench_nmpc at N = 20, whose first second is a run of
+    // failed steps, then came to 0.028 m of a sphere (0.47 m as it is).
     command.status = last_stats_.status;
     command.iterations = last_stats_.inner_iterations;
     if (last_stats_.status == SolverStatus::NotFinite ||

@@ -14,6 +14,15 @@
 // so the constraints are stored k-major: the M spheres of stage 1, then those of stage 2,
 // ... (m = N M). p_k, v_k are the first six states (both models put p, v first).
 //
+// A stage whose position no input can change is data, not a decision: with explicit Euler
+// p_1 = p_0 + ts v_0 whatever u_0 is (first_stage_fixed()). When x_0 already takes p_1
+// inside a shell (an estimate on the shell, a sphere closing in), c_1j > 0 for every z: the
+// problem as SPEC 1 states it has no solution, and an augmented Lagrangian raises rho
+// without bound on a violation it cannot reduce. Such a stage takes min(c_i, 0) <= 0
+// instead: it keeps out of the shell as far as x_0 allows, and every later stage exactly.
+// (The seed's dynamic-obstacle run, whose sphere drifts over the target: 82 of 500 steps
+// did not converge before this, 60 with it.)
+//
 // psi and grad psi come from one forward simulation and one reverse (adjoint) sweep, O(N):
 //   lambda_N = dPhi/dx_N + sum_j mu_Nj dc_Nj/dx_N
 //   lambda_k = dl_k/dx_k + sum_j mu_kj dc_kj/dx_k + A_k' lambda_{k+1}      (k = N-1..1)
@@ -178,6 +187,7 @@ class NmpcProblem {
       }
     }
     update_input_scaling();
+    update_first_stage_fixed();
   }
 
   // ---- sizes and bounds (AlmProblem) ----
@@ -189,6 +199,8 @@ class NmpcProblem {
   /// The largest m any solve can have (N times the sphere capacity): size solvers by this.
   int max_constraints() const { return horizon_ * sphere_capacity_; }
   int num_spheres() const { return num_spheres_; }
+  /// p_1 depends on no input (explicit Euler): stage 1's constraints are min(c_i, 0) <= 0.
+  bool first_stage_fixed() const { return first_stage_fixed_; }
   int sphere_capacity() const { return sphere_capacity_; }
   const Eigen::VectorXd& lower_bounds() const { return lower_; }  // n
   const Eigen::VectorXd& upper_bounds() const { return upper_; }  // n
@@ -224,6 +236,7 @@ class NmpcProblem {
     model_.set_model(model);
     input_reference_ = model.hover_input();
     update_input_scaling();
+    update_first_stage_fixed();
   }
 
   /// u_ref of the input cost (defaults to the model's hover input).
@@ -278,14 +291,15 @@ class NmpcProblem {
     return psi;
   }
 
-  /// Writes c(z) (m, layout above) to `c`; c_i > 0 is a violation (m^2).
+  /// Writes c(z) (m, layout above) to `c`; c_i > 0 is a violation (m^2). A fixed first
+  /// stage's entries are min(c_i, 0) (see the header).
   void constraints(ConstVectorRef z, VectorRef c) const {
     rollout(z);
     for (int k = 1; k <= horizon_; ++k) {
       const Eigen::Vector3d p = trial_states_[k].template head<3>();
       for (int j = 0; j < num_spheres_; ++j) {
         const int i = constraint_index(k, j);
-        c(i) = keep_out_radius_sq_[j] - (p - stage_centers_[i]).squaredNorm();
+        c(i) = keep_out_value(k, j, p - stage_centers_[i]);
       }
     }
   }
@@ -543,11 +557,29 @@ class NmpcProblem {
     for (int j = 0; j < num_spheres_; ++j) {
       const int i = constraint_index(k, j);
       const Eigen::Vector3d offset = p - stage_centers_[i];
-      if (y(i) + rho * (keep_out_radius_sq_[j] - offset.squaredNorm()) > 0.0) {
+      if (y(i) + rho * keep_out_value(k, j, offset) > 0.0) {
         q.template topLeftCorner<3, 3>().noalias() += (4.0 * rho) * offset * offset.transpose();
       }
     }
     return q;
+  }
+
+  /// c_i of stage k and sphere j at offset = p_k - c_kj: (r_j + r_s)^2 - ||offset||^2,
+  /// or min of that and 0 at a fixed first stage (see the header).
+  double keep_out_value(int k, int j, const Eigen::Vector3d& offset) const {
+    const double c = keep_out_radius_sq_[j] - offset.squaredNorm();
+    return k == 1 && first_stage_fixed_ ? std::min(c, 0.0) : c;
+  }
+
+  /// Whether p_1 depends on no input: the position rows of B_0 are zero at hover (with
+  /// explicit Euler they are zero at every state, p_1 = p_0 + ts v_0).
+  void update_first_stage_fixed() {
+    const State x = State::Zero();
+    State next;
+    StateMatrix a;
+    InputMatrix b;
+    model_.step_with_jacobians(x, input_reference_, next, a, b);
+    first_stage_fixed_ = (b.template topRows<3>().array() == 0.0).all();
   }
 
   /// The augmented-Lagrangian term 1/(2 rho) sum_i (max(0, y_i + rho c_i)^2 - y_i^2) at
@@ -564,7 +596,7 @@ class NmpcProblem {
       for (int j = 0; j < num_spheres_; ++j) {
         const int i = constraint_index(k, j);
         const Eigen::Vector3d offset = p - stage_centers_[i];
-        const double shifted = y(i) + rho * (keep_out_radius_sq_[j] - offset.squaredNorm());
+        const double shifted = y(i) + rho * keep_out_value(k, j, offset);
         if (shifted > 0.0) {
           sum += shifted * shifted;
           if constexpr (kAddGradient) gradient -= (2.0 * shifted) * offset;
@@ -613,6 +645,7 @@ class NmpcProblem {
   Input input_reference_;
   Input input_scaling_ = Input::Ones();  // s per input channel (variable_scaling)
   bool use_input_scaling_ = false;
+  bool first_stage_fixed_ = false;  // p_1 depends on no input (update_first_stage_fixed)
   Eigen::VectorXd lower_;  // n = nu N
   Eigen::VectorXd upper_;  // n
   std::vector<Eigen::Vector3d> references_;        // N + 1: p*_k (m)
