@@ -288,7 +288,11 @@ json replay_case(const json& c, const std::string& where, int repeats) {
       iterations.push_back(command.iterations);
       inputs.push_back(vec_json(controller.planned_inputs()));
       // sidestep's own f(z) and max(0, max c) of the plan, to check ocp.py's scoring against.
-      costs.push_back(controller.problem().cost(controller.planned_inputs()));
+      // On a copy with the target as reference: a braking fallback leaves the controller's
+      // problem pulled to its stopping point (the next step sets the target again).
+      sidestep::NmpcProblem<ThrustAttitude> scorer = controller.problem();
+      scorer.set_reference(target);
+      costs.push_back(scorer.cost(controller.planned_inputs()));
       violations.push_back(command.constraint_violation);
     }
   }
