@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <random>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace sidestep {
@@ -615,6 +616,26 @@ struct RecordedModel {
   }
 };
 
+/// A thrust-attitude problem from a random state, with random stage targets and three
+/// moving spheres near the rollout of the random inputs z (some stages inside them).
+struct SpheresCase {
+  NmpcProblem<ThrustAttitude> problem;
+  ThrustAttitude::State x0;
+  Eigen::VectorXd z;
+  std::vector<Sphere> spheres;
+};
+SpheresCase moving_spheres_case(const DiscreteModel<ThrustAttitude>& model, std::mt19937& rng) {
+  auto problem = make_problem(model, 3);
+  const auto x0 = random_state<ThrustAttitude::State>(rng);
+  problem.set_initial_state(x0);
+  const auto targets = random_targets(rng);
+  for (int k = 0; k <= kHorizon; ++k) problem.set_reference(k, targets[k]);
+  Eigen::VectorXd z = random_inputs(problem.lower_bounds(), problem.upper_bounds(), rng);
+  auto spheres = spheres_near(simulate(model, x0, z), 3, true, 0.05, 0.05, rng);
+  problem.set_obstacles(spheres, kTimeNow, 0.05);
+  return {std::move(problem), x0, std::move(z), std::move(spheres)};
+}
+
 /// |psi(z + e d) - psi(z) - (m(z + e d) - m(z))| for the model recorded at z.
 template <class Problem, class Recorded>
 double expansion_error(const Problem& problem, const Recorded& model, const Eigen::VectorXd& z,
@@ -665,14 +686,7 @@ TEST(NmpcProblem, ModelGradientIsExactWithActiveConstraintsAndExactForLinearDyna
   std::mt19937 rng(72);
   {
     const auto model = thrust_attitude(Integrator::Euler);
-    auto problem = make_problem(model, 3);
-    const auto x0 = random_state<ThrustAttitude::State>(rng);
-    problem.set_initial_state(x0);
-    const auto targets = random_targets(rng);
-    for (int k = 0; k <= kHorizon; ++k) problem.set_reference(k, targets[k]);
-    const Eigen::VectorXd z = random_inputs(problem.lower_bounds(), problem.upper_bounds(), rng);
-    const auto spheres = spheres_near(simulate(model, x0, z), 3, true, 0.05, 0.05, rng);
-    problem.set_obstacles(spheres, kTimeNow, 0.05);
+    auto [problem, x0, z, spheres] = moving_spheres_case(model, rng);
     const Eigen::VectorXd c = naive_constraints(model, x0, z, spheres, kTimeNow, 0.05);
     const Eigen::VectorXd y = Eigen::VectorXd::Constant(c.size(), 0.5);
     ASSERT_GT(((y + 10.0 * c).array() > 0.0).count(), 0) << "some constraints must be active";
@@ -720,14 +734,7 @@ bool same_model(const RecordedModel<NX, NU>& m1, const RecordedModel<NX, NU>& m2
 TEST(NmpcProblem, RewriteModelIsUndisturbedByCostEvaluationsAtOtherPoints) {
   std::mt19937 rng(73);
   const auto model = thrust_attitude(Integrator::Euler);
-  auto problem = make_problem(model, 3);
-  const auto x0 = random_state<ThrustAttitude::State>(rng);
-  problem.set_initial_state(x0);
-  const auto targets = random_targets(rng);
-  for (int k = 0; k <= kHorizon; ++k) problem.set_reference(k, targets[k]);
-  const Eigen::VectorXd z = random_inputs(problem.lower_bounds(), problem.upper_bounds(), rng);
-  const auto spheres = spheres_near(simulate(model, x0, z), 3, true, 0.05, 0.05, rng);
-  problem.set_obstacles(spheres, kTimeNow, 0.05);
+  auto [problem, x0, z, spheres] = moving_spheres_case(model, rng);
   const Eigen::VectorXd y = Eigen::VectorXd::Constant(problem.num_constraints(), 0.5);
   const double rho = 10.0;
   Eigen::VectorXd c(problem.num_constraints());
