@@ -166,7 +166,8 @@ TEST(NmpcInfeasibleStart, AFirstStageNoInputCanTakeOutOfAShellDoesNotStopTheSolv
   EXPECT_EQ(command.fallback, FallbackKind::None);
   const std::vector<Eigen::Vector3d> plan(command.predicted_positions.begin() + 1,
                                           command.predicted_positions.end());
-  EXPECT_GT(shell_violation(command.predicted_positions, spheres[0], p.safety_margin), 0.0)
+  const double keep_out = spheres[0].radius + p.safety_margin;
+  EXPECT_LT((command.predicted_positions[1] - spheres[0].center).norm(), keep_out)
       << "stage 1 is inside";
   EXPECT_LE(shell_violation(plan, spheres[0], p.safety_margin), p.constraint_tolerance)
       << "stages 2..N keep out";

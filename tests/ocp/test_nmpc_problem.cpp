@@ -471,33 +471,48 @@ TEST(NmpcProblem, StageKUsesSphereCentreAtTimeT0PlusKTs) {
   }
 }
 
+/// At rest 2 cm inside the keep-out shell of a sphere below (keep-out radius 2.5 m), at the
+/// hover input: c against the independent reference, c_1 relaxed to 0 where `fixed`, and
+/// every later stage inside (hovering does not leave the shell).
+template <class Model>
+void expect_stage_one_relaxed(const DiscreteModel<Model>& model, bool fixed) {
+  const Sphere sphere{Eigen::Vector3d(0.0, 0.0, -2.48), Eigen::Vector3d::Zero(), 2.0};
+  auto problem = make_problem(model, 1);
+  EXPECT_EQ(problem.first_stage_fixed(), fixed);
+  const typename Model::State x0 = Model::State::Zero();
+  problem.set_initial_state(x0);
+  ASSERT_EQ(problem.set_obstacles(std::span<const Sphere>(&sphere, 1), 0.0, 0.5), 1);
+  const Eigen::VectorXd z = model.model().hover_input().replicate(kHorizon, 1);
+  Eigen::VectorXd c(problem.num_constraints());
+  problem.constraints(z, c);
+  const double stage_one = 2.5 * 2.5 - std::pow(2.48, 2);  // p_1 = p_0 at hover from rest
+  EXPECT_NEAR(c(0), fixed ? 0.0 : stage_one, 1e-9);
+  const Eigen::VectorXd reference =
+      naive_constraints(model, x0, z, std::vector<Sphere>{sphere}, 0.0, 0.5);
+  EXPECT_LE((c - reference).lpNorm<Eigen::Infinity>(), 1e-12);
+  EXPECT_GT(reference.tail(kHorizon - 1).minCoeff(), 0.0) << "hovering stays inside";
+}
+
 // A stage whose position no input changes is data: p_1 = p_0 + ts v_0 with explicit Euler.
 // Where it is inside a shell (c_1 > 0 for every z) its constraint reads min(c_1, 0) = 0, so
 // the problem keeps a solution; later stages, and stage 1 where u_0 moves p_1 (RK4, the
 // double integrator's exact discretisation), are as SPEC 1 states them.
 TEST(NmpcProblem, AStageNoInputMovesIsRelaxedToWhereTheStateTakesIt) {
-  EXPECT_TRUE(make_problem(thrust_attitude(Integrator::Euler), 1).first_stage_fixed());
-  EXPECT_FALSE(make_problem(thrust_attitude(Integrator::Rk4), 1).first_stage_fixed());
-  EXPECT_TRUE(make_problem(double_integrator(Integrator::Euler), 1).first_stage_fixed());
-  EXPECT_FALSE(make_problem(double_integrator(Integrator::Exact), 1).first_stage_fixed());
-  // At rest 2 cm inside the keep-out shell of a sphere below (keep-out radius 2.5 m).
-  const Sphere sphere{Eigen::Vector3d(0.0, 0.0, -2.48), Eigen::Vector3d::Zero(), 2.0};
-  for (const Integrator integrator : {Integrator::Euler, Integrator::Rk4}) {
-    SCOPED_TRACE(integrator == Integrator::Euler ? "euler" : "rk4");
-    const auto model = thrust_attitude(integrator);
-    auto problem = make_problem(model, 1);
-    const ThrustAttitude::State x0 = ThrustAttitude::State::Zero();
-    problem.set_initial_state(x0);
-    ASSERT_EQ(problem.set_obstacles(std::span<const Sphere>(&sphere, 1), 0.0, 0.5), 1);
-    const Eigen::VectorXd z = model.model().hover_input().replicate(kHorizon, 1);
-    Eigen::VectorXd c(problem.num_constraints());
-    problem.constraints(z, c);
-    const double stage_one = 2.5 * 2.5 - std::pow(2.48, 2);  // p_1 = p_0 at hover from rest
-    EXPECT_NEAR(c(0), integrator == Integrator::Euler ? 0.0 : stage_one, 1e-9);
-    const Eigen::VectorXd reference =
-        naive_constraints(model, x0, z, std::vector<Sphere>{sphere}, 0.0, 0.5);
-    EXPECT_LE((c - reference).lpNorm<Eigen::Infinity>(), 1e-12);
-    EXPECT_GT(reference.tail(kHorizon - 1).minCoeff(), 0.0) << "hovering stays inside";
+  {
+    SCOPED_TRACE("thrust-attitude euler");
+    expect_stage_one_relaxed(thrust_attitude(Integrator::Euler), true);
+  }
+  {
+    SCOPED_TRACE("thrust-attitude rk4");
+    expect_stage_one_relaxed(thrust_attitude(Integrator::Rk4), false);
+  }
+  {
+    SCOPED_TRACE("double integrator euler");
+    expect_stage_one_relaxed(double_integrator(Integrator::Euler), true);
+  }
+  {
+    SCOPED_TRACE("double integrator exact");
+    expect_stage_one_relaxed(double_integrator(Integrator::Exact), false);
   }
 }
 

@@ -2,7 +2,8 @@
 // The nonlinear MPC (SPEC 1, seed sections III-IV) behind the Controller interface: at every
 // sample time it solves the single-shooting OCP of NmpcProblem with the augmented
 // Lagrangian method around PANOC (AlmSolver), so that every predicted stage keeps out of
-// every (moving) sphere inflated by the safety radius, to the solver tolerance.
+// every (moving) sphere inflated by the safety radius, to the solver tolerance (a first
+// stage no input can move keeps out as far as the state allows: NmpcProblem's header).
 //
 // One step:
 //   1. x0, p* and the obstacles (each stage k sees c_j(t + k ts)) go into the problem;

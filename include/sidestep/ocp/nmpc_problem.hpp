@@ -14,14 +14,18 @@
 // so the constraints are stored k-major: the M spheres of stage 1, then those of stage 2,
 // ... (m = N M). p_k, v_k are the first six states (both models put p, v first).
 //
-// A stage whose position no input can change is data, not a decision: with explicit Euler
-// p_1 = p_0 + ts v_0 whatever u_0 is (first_stage_fixed()). When x_0 already takes p_1
-// inside a shell (an estimate on the shell, a sphere closing in), c_1j > 0 for every z: the
-// problem as SPEC 1 states it has no solution, and an augmented Lagrangian raises rho
-// without bound on a violation it cannot reduce. Such a stage takes min(c_i, 0) <= 0
-// instead: it keeps out of the shell as far as x_0 allows, and every later stage exactly.
-// (The seed's dynamic-obstacle run, whose sphere drifts over the target: 82 of 500 steps
-// did not converge before this, 60 with it.)
+// A deviation from SPEC 1 ("every stage k = 1..N ... exactly"): a stage whose position no
+// input can change is data, not a decision. With explicit Euler p_1 = p_0 + ts v_0 whatever
+// u_0 is (first_stage_fixed()). When x_0 already takes p_1 inside a shell (an estimate on
+// the shell, a sphere closing in), c_1j > 0 for every z: the problem as SPEC 1 states it has
+// no solution, and an augmented Lagrangian raises rho without bound on a violation it cannot
+// reduce. Stage 1 then takes min(c_i, 0) <= 0 instead (it stays where x_0 puts it); every
+// later stage keeps the exact constraint, which can itself have no solution when the inputs
+// cannot move p_2, p_3 far enough in time (the attitude lags its reference). On the seed's
+// dynamic-obstacle run, whose sphere drifts over the target, 82 of 500 steps did not
+// converge before this and 60 with it; the rest are such steps. At a fixed stage 1 the
+// penalty's gradient and Gauss-Newton terms for p_1 are still formed as for any stage; they
+// change nothing, since B_0's position rows, through which alone they reach z, are zero.
 //
 // psi and grad psi come from one forward simulation and one reverse (adjoint) sweep, O(N):
 //   lambda_N = dPhi/dx_N + sum_j mu_Nj dc_Nj/dx_N
@@ -313,8 +317,8 @@ class NmpcProblem {
   ///   q_k = dpsi/dx_k without the dynamics (the adjoint sweep's stage gradient)
   ///   R = input_hessian() = 2 r I, plus the dynamics' curvature (add_dynamics_curvature)
   /// with the terminal weights at k = N; sphere j is active at stage k when
-  /// y_i + rho c_i > 0 (the penalty term's Gauss-Newton Hessian rho grad c grad c'; the
-  /// curvature of c, -2 mu I, is dropped). Stage 0's state terms do not depend on z
+  /// y_i + rho c_i > 0, c_i as constraints() has it (the penalty term's Gauss-Newton Hessian
+  /// rho grad c grad c'; the curvature of c, -2 mu I, is dropped). Stage 0's state terms do not depend on z
   /// (X_0 = 0) and are left out. With the thrust-attitude Euler model the dynamics'
   /// curvature is added (add_dynamics_curvature), which makes the model Newton's.
   /// ModelCurvature::GaussNewton leaves the dynamics' curvature out (a convex model).
@@ -571,9 +575,12 @@ class NmpcProblem {
     return k == 1 && first_stage_fixed_ ? std::min(c, 0.0) : c;
   }
 
-  /// Whether p_1 depends on no input: the position rows of B_0 are zero at hover (with
-  /// explicit Euler they are zero at every state, p_1 = p_0 + ts v_0).
+  /// Whether p_1 depends on no input: explicit Euler, whose p_1 = p_0 + ts p'(x_0) depends
+  /// on u_0 only if p' does, and B_0's position rows zero at hover, which holds for both
+  /// models (p' = v) and guards a model whose p' would depend on u.
   void update_first_stage_fixed() {
+    first_stage_fixed_ = false;
+    if (model_.integrator() != Integrator::Euler) return;
     const State x = State::Zero();
     State next;
     StateMatrix a;
