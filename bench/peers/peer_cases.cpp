@@ -266,6 +266,8 @@ json replay_case(const json& c, const std::string& where, int repeats) {
   }
 
   Nmpc<ThrustAttitude> controller(ThrustAttitude{}, p);  // throws invalid_argument on bad p
+  sidestep::NmpcProblem<ThrustAttitude> scorer = controller.problem();  // f(z) of each plan
+  scorer.set_reference(target);
   const std::span<const Sphere> obstacles(spheres);
   json status = json::array(), iterations = json::array(), inputs = json::array(),
        costs = json::array(), violations = json::array();
@@ -290,8 +292,7 @@ json replay_case(const json& c, const std::string& where, int repeats) {
       // sidestep's own f(z) and max(0, max c) of the plan, to check ocp.py's scoring against.
       // On a copy with the target as reference: a braking fallback leaves the controller's
       // problem pulled to its stopping point (the next step sets the target again).
-      sidestep::NmpcProblem<ThrustAttitude> scorer = controller.problem();
-      scorer.set_reference(target);
+      scorer.set_initial_state(xs[k]);
       costs.push_back(scorer.cost(controller.planned_inputs()));
       violations.push_back(command.constraint_violation);
     }

@@ -47,9 +47,9 @@
 // model converged (convex on every face it visited) but its step does not descend, which an
 // indefinite model allows along a step that crosses faces (seen on the seed's static replay:
 // the solver had stopped there with MaxIterations, taking it for the rounding floor); that
-// retry never takes the interior start below. (The Gauss-Newton model is rewritten from the
-// stored rollout at z, or evaluated afresh when a rejected trial's cost evaluation replaced
-// it.) Why: the exact model is indefinite at many
+// retry never takes the interior start below. (Either model switch rewrites the model at z
+// from the problem's stored linearisation, which the trials' cost evaluations leave alone:
+// the GaussNewtonProblem contract.) Why: the exact model is indefinite at many
 // a step's first iterates (a costate still large along the shifted plan), and the lm that
 // makes it convex (1..15 on the seed's replay) then has to fall by Nielsen's at most 3x per
 // step to the ~1e-6 that the nearly flat late-stage attitude directions need, which is
