@@ -84,7 +84,8 @@ INSTANTIATE_TEST_SUITE_P(Scenarios, ObstacleFlight,
                                            "head-on", "sphere-field", "moving-spheres",
                                            "fast-start", "sensed-field", "sensed-moving",
                                            "sensed-two-spheres", "noisy-gnss", "gnss-outage",
-                                           "gnss-glitch", "windy", "sphere-on-line"),
+                                           "gnss-glitch", "windy", "sphere-on-line",
+                                           "dense-field"),
                          [](const auto& info) {
                            std::string name = info.param;
                            std::replace(name.begin(), name.end(), '-', '_');
