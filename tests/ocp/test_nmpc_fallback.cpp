@@ -1,7 +1,7 @@
 // Nmpc's fallback (issue 9): a failed solve is replaced by the shifted previous plan when it
 // keeps clear of the keep-out shells, else by a braking plan checked against them, and the
-// controller warm-starts from what it applied, never from the failed iterate. Also the warm
-// start's penalty schedule (one factor back per step).
+// controller warm-starts from what it applied, never from the failed iterate, nor from its
+// multipliers. Also the warm start's penalty schedule (one factor back per step).
 
 #include <gtest/gtest.h>
 
@@ -171,6 +171,33 @@ TEST(NmpcInfeasibleStart, AFirstStageNoInputCanTakeOutOfAShellDoesNotStopTheSolv
       << "stage 1 is inside";
   EXPECT_LE(shell_violation(plan, spheres[0], p.safety_margin), p.constraint_tolerance)
       << "stages 2..N keep out";
+}
+
+// A step with no solution (at rest 0.1 m inside a shell below: stages 2..4 cannot leave it,
+// thrust lifts the drone 9 mm by stage 2) grows the multipliers without bound, and its plan,
+// the least violating, is kept. The next step, one the solver can solve (the sphere now just
+// at the shell), must not inherit those multipliers: it converges to the plan a fresh
+// controller finds. (Kept, they made it run its 50 ALM rounds and apply a u_0 3.7 away.)
+TEST(NmpcInfeasibleStart, AStepWithNoSolutionLeavesNothingToTheNextStepButItsPlan) {
+  const NmpcParams p = params(1);
+  Nmpc<ThrustAttitude> nmpc(ThrustAttitude{}, p);
+  const std::vector<Sphere> deep{sphere_below(0.1)};
+  const ControlCommand stuck = nmpc.step(at_rest(), 0.0, kTarget, deep);
+  ASSERT_NE(stuck.status, SolverStatus::Converged);
+  ASSERT_GT(stuck.constraint_violation, 0.1) << "no plan keeps out";
+  ASSERT_EQ(nmpc.solver().multipliers().size(), p.horizon);
+  EXPECT_EQ(nmpc.solver().multipliers().maxCoeff(), 0.0);
+  EXPECT_EQ(nmpc.solver().penalty(), p.alm.initial_penalty);
+
+  const std::vector<Sphere> at_shell{sphere_below(0.0)};
+  const ControlCommand next = nmpc.step(at_rest(), 0.05, kTarget, at_shell);
+  Nmpc<ThrustAttitude> fresh(ThrustAttitude{}, p);
+  const ControlCommand cold = fresh.step(at_rest(), 0.05, kTarget, at_shell);
+  ASSERT_EQ(cold.status, SolverStatus::Converged);
+  EXPECT_EQ(next.status, SolverStatus::Converged);
+  EXPECT_LE(next.constraint_violation, p.constraint_tolerance);
+  EXPECT_LT((next.u - cold.u).lpNorm<Eigen::Infinity>(), 1e-6)
+      << "next u_0 " << next.u.transpose() << ", fresh " << cold.u.transpose();
 }
 
 }  // namespace

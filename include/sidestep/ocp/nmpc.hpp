@@ -22,11 +22,13 @@
 //        (decelerate to hover here), solved by a second, small solver within a fifth of the
 //        time limit, and checked against the obstacles: whichever of the two plans violates
 //        the shells least is applied;
-//      ControlCommand::fallback says which. The multipliers are forgotten and the applied
-//      plan becomes the next warm start, so the controller never warm-starts from a failed
-//      iterate. A plan stopped by the budget or clock is kept (status max_iterations /
-//      time_limit, no fallback) when both replacements violate the shells more than it does:
-//      then it is the best escape there is (a sphere sweeping over the drone).
+//      ControlCommand::fallback says which, and the applied plan becomes the next warm
+//      start, so the controller never warm-starts from a failed iterate. A plan stopped by
+//      the budget or clock is kept (status max_iterations / time_limit, no fallback) when
+//      both replacements violate the shells more than it does: then it is the best escape
+//      there is (a sphere sweeping over the drone).
+//   5. After every solve that did not converge, kept plan or not, the ALM forgets its
+//      multipliers, penalty and Gauss-Newton damping: the next step starts them cold.
 //
 // Everything is sized in the constructor; step() allocates nothing and never throws.
 
@@ -154,12 +156,21 @@ class Nmpc final : public Controller<Model> {
     }
 
     last_stats_ = solver_.solve(problem_, inputs_);
-    // A failed solve's multipliers are kept when its plan is (fallback() below). On a
-    // problem with no solution they grow without bound (y 2e8, rho at its cap on the
-    // dynamic-obstacle run) and the solves after it pay in iterations (37 of that run's 500
-    // steps use the whole budget). Forgetting them after every failed solve was tried and
-    // is unsafe: the 16-sphere field of bench_nmpc at N = 20, whose first second is a run of
-    // failed steps, then came to 0.028 m of a sphere (0.47 m as it is).
+    if (last_stats_.status != SolverStatus::Converged) {
+      // Forget what the failed solve learnt, even when its plan is kept (fallback() below):
+      // on a problem with no solution (an estimate inside a shell that stages 2..3 cannot
+      // leave) the multipliers grow without bound (y 1e9, rho at its cap), and shifted into
+      // the next, solvable problem they stopped it too (its 50 rounds used up, u_0 3.7 away
+      // from a cold solve's: tests/ocp/test_nmpc_fallback.cpp). Measured over 12 noise seeds
+      // with no clock (sidestep::simulate, time_limit 1e9; scratch driver, 2026-12-15):
+      // dynamic-obstacle 56-74 -> 29-43 unconverged steps of 500 and its total solve time
+      // halved, sphere-crossing-target 5-19 -> 4-13, the smallest margin over the safety
+      // radius less the estimation error unchanged to 6 mm on both; the other shipped
+      // obstacle scenarios (3 seeds) unchanged but for 2 -> 1 unconverged steps on one;
+      // scenarios/dense-field.yaml 309 -> 328 unconverged steps over the 12 seeds, its
+      // smallest margin +0.097 -> +0.085 m.
+      solver_.reset();
+    }
     command.status = last_stats_.status;
     command.iterations = last_stats_.inner_iterations;
     if (last_stats_.status == SolverStatus::NotFinite ||
@@ -283,14 +294,14 @@ class Nmpc final : public Controller<Model> {
     }
     if (solver_plan_usable && command.constraint_violation > solver_violation) {
       // E.g. a sphere sweeping over the drone: the solver's escape, cut short, is still the
-      // best plan; keep it and its multipliers.
+      // best plan; keep it (not its multipliers: solve() has forgotten them).
       inputs_.swap(rejected_);
       command.status = last_stats_.status;
       command.fallback = FallbackKind::None;
       command.constraint_violation = record_plan();
       warm_ = true;
     } else {
-      solver_.reset();  // never warm-start from the failed iterate's multipliers
+      solver_.reset();  // a fallback before any solve (non-finite x or reference) too
     }
     command.u = inputs_.template head<kNu>();
     command.predicted_positions = predicted_;
