@@ -2,10 +2,13 @@
 # guidance at N = 20, so that the obstacle constraints alone bend the flight. The spheres are
 # the 16-sphere field of the replay benchmarks (bench/replay_spheres.hpp around the seed's own
 # path at N = 20), written out to the millimetre: every third reaches 0.3 m into the keep-out
-# shell of that path. Seven spheres lie within 2 m of the start's keep-out distance, two of
-# them within 0.2 m. The start is level, not the seed's 1.0 / 0.5 rad tilt: tilted, the drone
-# falls through them for its first second, the solver finds no plan that keeps out, and the
-# flight came within 3 cm of a sphere (seed 1; the safety margin is 0.5 m).
+# shell of that path. Six spheres lie within 2 m of their keep-out shells at the start, two
+# of them within 0.2 m. The start is level, not the seed's 1.0 / 0.5 rad tilt: tilted, the
+# drone falls through them for its first second, the solver finds no plan that keeps out, and
+# the flight came within 3 cm of a sphere (the safety margin is 0.5 m) both with a failed
+# solve's multipliers kept for the next step (before commit 8362d73, noise seed 1) and with
+# them forgotten (bench_nmpc's recording of this field at N = 20).
+# The only shipped file with a `guidance` key: the others fly with the default route guidance.
 name: dense-field
 description: >-
   The seed's static case (sphere of radius 2 m at [0, 8, 2]) plus 15 spheres of radius 0.4-0.6 m

@@ -1,7 +1,7 @@
 // Nmpc's fallback (issue 9): a failed solve is replaced by the shifted previous plan when it
 // keeps clear of the keep-out shells, else by a braking plan checked against them, and the
-// controller warm-starts from what it applied, never from the failed iterate, nor from its
-// multipliers. Also the warm start's penalty schedule (one factor back per step).
+// controller warm-starts from what it applied, never from a rejected iterate, nor from an
+// unconverged solve's multipliers. Also the warm start's penalty schedule (one factor back per step).
 
 #include <gtest/gtest.h>
 
@@ -173,21 +173,27 @@ TEST(NmpcInfeasibleStart, AFirstStageNoInputCanTakeOutOfAShellDoesNotStopTheSolv
       << "stages 2..N keep out";
 }
 
-// A step with no solution (at rest 0.1 m inside a shell below: stages 2..4 cannot leave it,
-// thrust lifts the drone 9 mm by stage 2) grows the multipliers without bound, and its plan,
-// the least violating, is kept. The next step, one the solver can solve (the sphere now just
-// at the shell), must not inherit those multipliers: it converges to the plan a fresh
-// controller finds. (Kept, they made it run its 50 ALM rounds and apply a u_0 3.7 away.)
+// A step with no solution (at rest 0.1 m inside a shell below: full thrust lifts the drone
+// 9 mm by stage 2 and 91 mm by stage 5, so stages 2..5 cannot leave it) grows the multipliers
+// without bound, and its plan, the least violating, is kept. The next step, one the solver
+// can solve (the sphere now just at the shell), must not inherit those multipliers: it
+// converges to the plan a fresh controller finds. (Kept, they made it run its 50 ALM rounds
+// and apply a u_0 3.7 away.)
 TEST(NmpcInfeasibleStart, AStepWithNoSolutionLeavesNothingToTheNextStepButItsPlan) {
   const NmpcParams p = params(1);
   Nmpc<ThrustAttitude> nmpc(ThrustAttitude{}, p);
   const std::vector<Sphere> deep{sphere_below(0.1)};
   const ControlCommand stuck = nmpc.step(at_rest(), 0.0, kTarget, deep);
-  ASSERT_NE(stuck.status, SolverStatus::Converged);
+  ASSERT_EQ(stuck.status, SolverStatus::MaxIterations);
+  ASSERT_EQ(stuck.fallback, FallbackKind::None) << "the solver's plan is kept";
   ASSERT_GT(stuck.constraint_violation, 0.1) << "no plan keeps out";
+  ASSERT_EQ(nmpc.last_stats().penalty, p.alm.max_penalty) << "the penalty grew to its cap";
+  EXPECT_TRUE(stuck.u == nmpc.planned_inputs().head<3>());
   ASSERT_EQ(nmpc.solver().multipliers().size(), p.horizon);
   EXPECT_EQ(nmpc.solver().multipliers().maxCoeff(), 0.0);
   EXPECT_EQ(nmpc.solver().penalty(), p.alm.initial_penalty);
+  ASSERT_NE(nmpc.solver().gauss_newton(), nullptr);
+  EXPECT_EQ(nmpc.solver().gauss_newton()->damping(), p.alm.gauss_newton.initial_damping);
 
   const std::vector<Sphere> at_shell{sphere_below(0.0)};
   const ControlCommand next = nmpc.step(at_rest(), 0.05, kTarget, at_shell);

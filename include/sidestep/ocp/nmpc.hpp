@@ -9,8 +9,9 @@
 //   1. x0, p* and the obstacles (each stage k sees c_j(t + k ts)) go into the problem;
 //   2. warm start: the previous inputs shifted by one stage (the last one repeated), and
 //      the ALM multipliers shifted the same way when the sphere set has the same size (and
-//      the penalty divided by the ALM's penalty_factor, down to its initial value); on the
-//      first step (or after reset()) the inputs start at hover, clipped to the box;
+//      the penalty divided by the ALM's penalty_factor, down to its initial value), unless
+//      the last solve did not converge (5.); on the first step (or after reset()) the inputs
+//      start at hover, clipped to the box;
 //   3. the ALM solves within solver.time_limit and solver.max_iterations;
 //   4. u_0 of the plan is applied, unless the solve failed: non-finite values (or a state or
 //      target that is not finite), an infeasible problem, or a solve stopped by its budget
@@ -23,10 +24,11 @@
 //        time limit, and checked against the obstacles: whichever of the two plans violates
 //        the shells least is applied;
 //      ControlCommand::fallback says which, and the applied plan becomes the next warm
-//      start, so the controller never warm-starts from a failed iterate. A plan stopped by
-//      the budget or clock is kept (status max_iterations / time_limit, no fallback) when
-//      both replacements violate the shells more than it does: then it is the best escape
-//      there is (a sphere sweeping over the drone).
+//      start, so the controller never warm-starts from a rejected iterate. A plan stopped
+//      by the budget or clock is kept (status max_iterations / time_limit, no fallback) when
+//      its violation is within the tolerance, or when both replacements violate the shells
+//      more than it does: then it is the best escape there is (a sphere sweeping over the
+//      drone).
 //   5. After every solve that did not converge, kept plan or not, the ALM forgets its
 //      multipliers, penalty and Gauss-Newton damping: the next step starts them cold.
 //
@@ -157,18 +159,21 @@ class Nmpc final : public Controller<Model> {
 
     last_stats_ = solver_.solve(problem_, inputs_);
     if (last_stats_.status != SolverStatus::Converged) {
-      // Forget what the failed solve learnt, even when its plan is kept (fallback() below):
-      // on a problem with no solution (an estimate inside a shell that stages 2..3 cannot
-      // leave) the multipliers grow without bound (y 1e9, rho at its cap), and shifted into
-      // the next, solvable problem they stopped it too (its 50 rounds used up, u_0 3.7 away
-      // from a cold solve's: tests/ocp/test_nmpc_fallback.cpp). Measured over 12 noise seeds
-      // with no clock (sidestep::simulate, time_limit 1e9; scratch driver, 2026-12-15):
-      // dynamic-obstacle 56-74 -> 29-43 unconverged steps of 500 and its total solve time
-      // halved, sphere-crossing-target 5-19 -> 4-13, the smallest margin over the safety
-      // radius less the estimation error unchanged to 6 mm on both; the other shipped
-      // obstacle scenarios (3 seeds) unchanged but for 2 -> 1 unconverged steps on one;
-      // scenarios/dense-field.yaml 309 -> 328 unconverged steps over the 12 seeds, its
-      // smallest margin +0.097 -> +0.085 m.
+      // Forget what the failed solve learnt, even when its plan is applied (as is below, or
+      // by fallback()): on a problem with no solution (an estimate inside a shell that the
+      // next stages cannot leave) the multipliers grow without bound (y 1e9, rho at its
+      // cap), and shifted into the next, solvable problem they stopped it too (its 50 rounds
+      // used up, u_0 3.7 away from a cold solve's: tests/ocp/test_nmpc_fallback.cpp).
+      // Measured over noise seeds 1-12 with no clock (sidestep::simulate with time_limit
+      // 1e9, as bench/seed_sweep.py flies them; it gives the second figures exactly),
+      // before -> after: dynamic-obstacle 56-74 -> 29-43 unconverged steps of 500 and its
+      // total solve time halved, sphere-crossing-target 5-19 -> 4-13, the smallest margin
+      // over the safety radius less the estimation error unchanged to 6 mm on both; the
+      // other shipped obstacle scenarios (3 seeds) unchanged but for 2 -> 1 unconverged
+      // steps on one; scenarios/dense-field.yaml 309 -> 328 unconverged steps over the 12
+      // seeds, its smallest margin +0.097 -> +0.085 m. From the seed's tilted start that
+      // field has no plan that keeps out for its first second, and either rule came within
+      // 3 cm of a sphere there (the scenario file's header).
       solver_.reset();
     }
     command.status = last_stats_.status;
@@ -211,6 +216,8 @@ class Nmpc final : public Controller<Model> {
 
   const NmpcParams& params() const { return params_; }
   /// Statistics of the last solve (status, ALM rounds, residual, violation, penalty, time).
+  /// Its penalty is rho at the end of that solve, also when the solve did not converge and
+  /// the next one starts at the initial penalty (step 5 of the header).
   const AlmStats& last_stats() const { return last_stats_; }
   /// The last plan u_0..u_{N-1}, stacked (nu N).
   const Eigen::VectorXd& planned_inputs() const { return inputs_; }
@@ -301,7 +308,7 @@ class Nmpc final : public Controller<Model> {
       command.constraint_violation = record_plan();
       warm_ = true;
     } else {
-      solver_.reset();  // a fallback before any solve (non-finite x or reference) too
+      solver_.reset();  // for the fallbacks before a solve (non-finite x or reference)
     }
     command.u = inputs_.template head<kNu>();
     command.predicted_positions = predicted_;
