@@ -39,11 +39,14 @@ def fly(scenario: sidestep.Scenario, seed: int) -> dict:
     data = scenario.to_dict()
     true = np.column_stack([traj["px"], traj["py"], traj["pz"]])
     est = np.column_stack([traj["est_px"], traj["est_py"], traj["est_pz"]])
-    estimation_error = float(np.nanmax(np.linalg.norm(est - true, axis=1))) if np.isfinite(est).any() else 0.0
+    estimation_error = 0.0  # no estimator: the controller knows the true state
+    if np.isfinite(est).any():
+        estimation_error = float(np.nanmax(np.linalg.norm(est - true, axis=1)))
     clearance = math.inf
     for j, sphere in enumerate(data["obstacles"]):
         centres = np.column_stack([traj[f"obs{j}_x"], traj[f"obs{j}_y"], traj[f"obs{j}_z"]])
-        clearance = min(clearance, float(np.min(np.linalg.norm(true - centres, axis=1))) - sphere["radius"])
+        distance = float(np.min(np.linalg.norm(true - centres, axis=1)))
+        clearance = min(clearance, distance - sphere["radius"])
     summary = result.summary
     return {
         "scenario": scenario.name,
@@ -69,7 +72,8 @@ def main(argv: list[str]) -> int:
     rows = []
     for name in args.scenarios:
         path = name if pathlib.Path(name).is_file() else sidestep.scenario_path(name)
-        scenario = sidestep.load_scenario(path).replace({"controller": {"solver": {"time_limit": 1e9}}})
+        no_clock = {"controller": {"solver": {"time_limit": 1e9}}}
+        scenario = sidestep.load_scenario(path).replace(no_clock)
         runs = [fly(scenario, seed) for seed in range(1, args.seeds + 1)]
         for r in runs:
             print(f"{r['scenario']:<24} seed {r['seed']:>3}  reached {int(r['reached'])}  "

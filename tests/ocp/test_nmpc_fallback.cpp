@@ -1,7 +1,8 @@
 // Nmpc's fallback (issue 9): a failed solve is replaced by the shifted previous plan when it
 // keeps clear of the keep-out shells, else by a braking plan checked against them, and the
 // controller warm-starts from what it applied, never from a rejected iterate, nor from an
-// unconverged solve's multipliers. Also the warm start's penalty schedule (one factor back per step).
+// unconverged solve's multipliers. Also the warm start's penalty schedule (one factor back
+// per step).
 
 #include <gtest/gtest.h>
 

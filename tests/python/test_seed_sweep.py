@@ -1,4 +1,4 @@
-"""bench/seed_sweep.py: its clearance is the C++ summary's, its margin the closed-loop test's rule."""
+"""bench/seed_sweep.py: its clearance is the C++ summary's, its margin the closed-loop test's."""
 
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ def test_a_run_row_agrees_with_the_summary_and_the_trajectory(sweep):
     assert row["qps"] == int(traj["iterations"].sum()) > len(traj["iterations"])
 
 
-def test_main_flies_every_seed_without_the_clock_and_writes_the_rows(sweep, tmp_path, capsys):
+def test_main_flies_every_seed_and_writes_the_rows(sweep, tmp_path, capsys):
     out = tmp_path / "rows.json"
     assert sweep.main(["--seeds", "2", "--json", str(out), "nonlinear-free"]) == 0
     rows = json.loads(out.read_text())
