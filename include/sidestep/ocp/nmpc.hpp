@@ -268,6 +268,9 @@ class Nmpc final : public Controller<Model> {
   ControlCommand& fallback(ControlCommand& command, const State& x, double t,
                            std::span<const Sphere> obstacles,
                            double solver_violation = std::numeric_limits<double>::infinity()) {
+    // Whatever is applied, the next solve starts cold (after a solve, solve() has already
+    // reset the ALM; a fallback before any solve, on a non-finite x or reference, has not).
+    solver_.reset();
     const bool solver_plan_usable = std::isfinite(solver_violation);
     if (solver_plan_usable) rejected_ = inputs_;
     command.status = SolverStatus::Fallback;
@@ -307,8 +310,6 @@ class Nmpc final : public Controller<Model> {
       command.fallback = FallbackKind::None;
       command.constraint_violation = record_plan();
       warm_ = true;
-    } else {
-      solver_.reset();  // for the fallbacks before a solve (non-finite x or reference)
     }
     command.u = inputs_.template head<kNu>();
     command.predicted_positions = predicted_;

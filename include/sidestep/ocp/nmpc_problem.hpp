@@ -23,7 +23,8 @@
 // later stage keeps the exact constraint, which can itself have no solution when the inputs
 // cannot move p_2, p_3 far enough in time (the attitude lags its reference). On the seed's
 // dynamic-obstacle run, whose sphere drifts over the target, 82 of 500 steps did not
-// converge before this and 60 with it; the rest are such steps. At a fixed stage 1 the
+// converge before this and 60 with it; the rest were such steps (30 remain since the
+// controller forgets an unconverged solve's multipliers, ocp/nmpc.hpp). At a fixed stage 1 the
 // penalty's gradient and Gauss-Newton terms for p_1 are still formed as for any stage; they
 // change nothing, since B_0's position rows, through which alone they reach z, are zero.
 //
@@ -301,9 +302,10 @@ class NmpcProblem {
     rollout(z);
     for (int k = 1; k <= horizon_; ++k) {
       const Eigen::Vector3d p = trial_states_[k].template head<3>();
+      const bool relaxed = stage_relaxed(k);
       for (int j = 0; j < num_spheres_; ++j) {
         const int i = constraint_index(k, j);
-        c(i) = keep_out_value(k, j, p - stage_centers_[i]);
+        c(i) = keep_out_value(j, p - stage_centers_[i], relaxed);
       }
     }
   }
@@ -558,21 +560,26 @@ class NmpcProblem {
     q.diagonal().template head<3>().setConstant(2.0 * position_weight);
     q.diagonal().template segment<3>(3).setConstant(2.0 * velocity_weight);
     const Eigen::Vector3d p = states_[k].template head<3>();
+    const bool relaxed = stage_relaxed(k);
     for (int j = 0; j < num_spheres_; ++j) {
       const int i = constraint_index(k, j);
       const Eigen::Vector3d offset = p - stage_centers_[i];
-      if (y(i) + rho * keep_out_value(k, j, offset) > 0.0) {
+      if (y(i) + rho * keep_out_value(j, offset, relaxed) > 0.0) {
         q.template topLeftCorner<3, 3>().noalias() += (4.0 * rho) * offset * offset.transpose();
       }
     }
     return q;
   }
 
-  /// c_i of stage k and sphere j at offset = p_k - c_kj: (r_j + r_s)^2 - ||offset||^2,
-  /// or min of that and 0 at a fixed first stage (see the header).
-  double keep_out_value(int k, int j, const Eigen::Vector3d& offset) const {
+  /// Whether stage k's constraints are relaxed to min(c_i, 0): a fixed first stage (see the
+  /// header). Callers ask once per stage, outside their loop over the spheres.
+  bool stage_relaxed(int k) const { return k == 1 && first_stage_fixed_; }
+
+  /// c_i of sphere j at offset = p_k - c_kj: (r_j + r_s)^2 - ||offset||^2, or min of that
+  /// and 0 at a relaxed stage (stage_relaxed).
+  double keep_out_value(int j, const Eigen::Vector3d& offset, bool relaxed) const {
     const double c = keep_out_radius_sq_[j] - offset.squaredNorm();
-    return k == 1 && first_stage_fixed_ ? std::min(c, 0.0) : c;
+    return relaxed ? std::min(c, 0.0) : c;
   }
 
   /// Whether p_1 depends on no input: explicit Euler, whose p_1 = p_0 + ts p'(x_0) depends
@@ -599,11 +606,12 @@ class NmpcProblem {
     double sum = 0.0;
     for (int k = 1; k <= horizon_; ++k) {
       const Eigen::Vector3d p = x[k].template head<3>();
+      const bool relaxed = stage_relaxed(k);
       Eigen::Vector3d gradient = Eigen::Vector3d::Zero();
       for (int j = 0; j < num_spheres_; ++j) {
         const int i = constraint_index(k, j);
         const Eigen::Vector3d offset = p - stage_centers_[i];
-        const double shifted = y(i) + rho * keep_out_value(k, j, offset);
+        const double shifted = y(i) + rho * keep_out_value(j, offset, relaxed);
         if (shifted > 0.0) {
           sum += shifted * shifted;
           if constexpr (kAddGradient) gradient -= (2.0 * shifted) * offset;

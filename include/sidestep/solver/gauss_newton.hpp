@@ -236,7 +236,7 @@ class GaussNewtonSolver {
         problem.rewrite_model(z, y, rho, qp_, ModelCurvature::GaussNewton);
         return true;
       }
-      damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
+      grow_damping_after_failed_newton();
       return false;
     };
     BoxLqStart qp_start = BoxLqStart::WarmStart;  // the next QP's
@@ -312,7 +312,7 @@ class GaussNewtonSolver {
           // have been had Gauss-Newton's not been tried.
           gauss_newton = false;
           problem.rewrite_model(z, y, rho, qp_, ModelCurvature::Newton);
-          damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
+          grow_damping_after_failed_newton();
           continue;
         }
         // Rejected: more damping (a shorter, more gradient-like step), the same model.
@@ -352,6 +352,12 @@ class GaussNewtonSolver {
   /// (measured on the seed's replay: 12.7 iterations per step on average, against 16.2
   /// starting from the lm the previous solve ended with; 0.1 gave 12.9, 1 gave 18.2).
   static constexpr double kStartFraction = 0.3;
+
+  /// lm *= kNotConvexGrowth (capped): Newton's model gave no usable step at this iterate
+  /// and Gauss-Newton's was tried there already.
+  void grow_damping_after_failed_newton() noexcept {
+    damping_ = std::min(damping_ * kNotConvexGrowth, params_.max_damping);
+  }
 
   static typename Qp::Problem qp_problem(int horizon) {
     if (horizon < 1) throw std::invalid_argument("GaussNewtonSolver: horizon must be >= 1");
