@@ -41,6 +41,15 @@
 #include <cstdint>
 #include <cstdlib>
 #include <new>
+// Clang's <mm_malloc.h>, which Eigen reaches through the SSE intrinsics headers, declares
+// posix_memalign again without an exception specification. Clang accepts that after glibc's
+// (noexcept) declaration, both in system headers, but not after this header's definition
+// below: it is included first wherever it exists.
+#if defined(__has_include)
+#if __has_include(<mm_malloc.h>)
+#include <mm_malloc.h>
+#endif
+#endif
 
 #if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__) && !defined(SIDESTEP_ALLOC_NO_MALLOC)
 #define SIDESTEP_ALLOC_COUNTS_MALLOC 1
