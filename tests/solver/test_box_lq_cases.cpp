@@ -97,6 +97,14 @@ TEST(BoxLq, InvalidSetupDataThrows) {
   params = BoxLqParams{};
   params.max_interior_iterations = 0;
   EXPECT_THROW((Solver{good, params}), std::invalid_argument);
+  for (double fraction : {-0.1, 1.0, std::nan("")}) {
+    params = BoxLqParams{};
+    params.release_fraction = fraction;
+    EXPECT_THROW((Solver{good, params}), std::invalid_argument) << fraction;
+  }
+  params = BoxLqParams{};
+  params.release_fraction = 0.0;
+  EXPECT_NO_THROW((Solver{good, params}));
   EXPECT_NO_THROW(Solver{good});
 }
 

@@ -208,6 +208,39 @@ TEST(BoxLq, AWarmStartHoldsItsComponentsOnBoundsUntilAFaceMinimiserReleasesThem)
   EXPECT_EQ(stats.factorisations, 1);
 }
 
+// min 1/2 u'Hu + r'u over [0, 1]^2 (one stage), H = [1 0.9; 0.9 1], r = (-1, -0.2), from
+// u = (0, 0): the solution is (1, 0), u_1 on its lower bound with multiplier g_1 = 0.9 - 0.2 =
+// 0.7 and u_0 on its upper one with g_0 = 0. At the start both are held (the warm start's
+// active set) and both multipliers have the wrong sign, -1 and -0.2. Releasing both, the
+// Newton step goes towards the unconstrained minimiser (4.32, -3.68) and pushes u_1 straight
+// out again: a third factorisation with u_1 held. Releasing only the strongly wrong u_0
+// (release_fraction 0.7: -0.2 is within 70 % of -1), its step ends at the solution.
+TEST(BoxLq, AFaceMinimiserReleasesTheStronglyWrongSignedBoundsFirst) {
+  BoxLqSolver<1, 2>::Problem p;
+  p.horizon = 1;
+  p.q.setZero();
+  p.q_terminal.setZero();
+  p.r << 1.0, 0.9, 0.9, 1.0;
+  p.u_min << 0.0, 0.0;
+  p.u_max << 1.0, 1.0;
+  BoxLqSolver<1, 2>::LinearCost linear;
+  linear.r << -1.0, -0.2;
+  const std::vector<Eigen::Vector2d> start{Eigen::Vector2d(0.0, 0.0)};
+  for (const double fraction : {0.0, 0.7}) {
+    BoxLqParams params;
+    params.release_fraction = fraction;
+    BoxLqSolver<1, 2> solver(p, params);
+    solver.warm_start(start);
+    const BoxLqStats stats = solver.solve(BoxLqSolver<1, 2>::State::Zero(), linear);
+    ASSERT_EQ(stats.status, SolverStatus::Converged) << "release_fraction " << fraction;
+    EXPECT_EQ(solver.inputs().front(), Eigen::Vector2d(1.0, 0.0)) << fraction;
+    EXPECT_NEAR(solver.gradient().front()(0), 0.0, 1e-12) << fraction;
+    EXPECT_NEAR(solver.gradient().front()(1), 0.7, 1e-12) << fraction;
+    EXPECT_EQ(stats.factorisations, fraction == 0.0 ? 3 : 2) << fraction;
+  }
+  EXPECT_EQ(BoxLqParams{}.release_fraction, 0.7);
+}
+
 TEST(BoxLq, SingularInputWeightIsRegularisedAndSolvedExactly) {
   std::mt19937 rng(51);
   for (int trial = 0; trial < 10; ++trial) {

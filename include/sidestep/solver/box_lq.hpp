@@ -115,6 +115,11 @@ struct BoxLqParams {
   /// max_interior_iterations.
   double interior_tolerance = 1e-8;
   int max_interior_iterations = 30;  ///< >= 1
+  /// Which held components a face minimiser releases (in [0, 1)): those whose multiplier has
+  /// the wrong sign by at least this fraction of the largest wrong-signed one (0: every
+  /// wrong-signed one at once). The rest stay held until a later face minimiser, where they
+  /// are released if still wrong. See solve() for why 0.7.
+  double release_fraction = 0.7;
 };
 
 /// Where a solve starts its active-set iterations (BoxLqSolver::solve).
@@ -267,6 +272,18 @@ class BoxLqSolver {
     // pushed many of the released components straight out again, each a re-factorisation
     // (take_step's redo). On the NMPC replays (bench/bench_nmpc.cpp) this cut the stage
     // factorisations per step by 7% (static N = 20) to 30% (dynamic N = 40).
+    // The same holds at a face minimiser: releasing every wrong-signed component at once,
+    // the Newton step on the larger face pushed the weakly wrong ones straight out again, and
+    // each redo re-factorises from its stage back to stage 0. Releasing only those within
+    // release_fraction of the strongest (the classical rule releases the single most negative
+    // multiplier) leaves the others to a later face minimiser, where most are right-signed by
+    // then. On the NMPC replays at N = 20 (the seed's zero input weight: a bang-bang plan at
+    // hover, where a step's first QP takes 20-30 active-set iterations), release_fraction
+    // 0 -> 0.7 cut the stage factorisations by 25 % (static-obstacle) and 13 % (dynamic), and
+    // the median step by 8 % and 10 %; at N = 10 and 40, on the dense field and on
+    // sphere-crossing-target the factorisations fell by 3-23 % and no median rose (the
+    // measurement is in the commit message: "Box QP: release the strongly wrong-signed
+    // bounds first"). 0.5-0.95 did about as well; 1 would release nothing.
     set_working_set(Hold::OnBound);
     // After a full Newton step the iterate is the minimiser of its face up to rounding. If
     // the residual is still above tolerance (tolerance 0, or a badly scaled problem) one
@@ -467,6 +484,9 @@ class BoxLqSolver {
     if (params_.max_interior_iterations < 1) {
       throw std::invalid_argument("box_lq: max_interior_iterations must be >= 1");
     }
+    if (!(params_.release_fraction >= 0.0 && params_.release_fraction < 1.0)) {
+      throw std::invalid_argument("box_lq: release_fraction must be in [0, 1)");
+    }
   }
 
   // Symmetric (to rounding) and positive semidefinite; returns the symmetrised matrix, and its
@@ -543,10 +563,32 @@ class BoxLqSolver {
   // always).
   enum class Hold {
     OnBound,     // every component on a bound (a warm start's active set)
-    ByGradient,  // those on a bound that the gradient pushes outwards (or is zero there)
+    // those on a bound that the gradient pushes outwards (or is zero there), and those it
+    // pushes inwards by less than release_fraction of the largest such push
+    ByGradient,
   };
 
+  // The largest inward push -g (lower bound) or g (upper bound) of a component on a bound:
+  // the most wrong-signed multiplier, 0 when there is none.
+  double largest_inward_gradient() const {
+    double largest = 0.0;
+    for (std::size_t k = 0; k < inputs_.size(); ++k) {
+      for (int i = 0; i < NU; ++i) {
+        const double lo = problem_.u_min(i), hi = problem_.u_max(i);
+        const double u = inputs_[k](i), g = gradient_[k](i);
+        if (lo == hi) continue;
+        if (u == lo) largest = std::max(largest, -g);
+        if (u == hi) largest = std::max(largest, g);
+      }
+    }
+    return largest;
+  }
+
   void set_working_set(Hold rule) {
+    // Inward pushes up to this stay held (0 for release_fraction 0: none does).
+    const double kept = rule == Hold::ByGradient && params_.release_fraction > 0.0
+                            ? params_.release_fraction * largest_inward_gradient()
+                            : 0.0;
     for (std::size_t k = 0; k < inputs_.size(); ++k) {
       Mask mask = 0;
       for (int i = 0; i < NU; ++i) {
@@ -554,7 +596,7 @@ class BoxLqSolver {
         const double u = inputs_[k](i), g = gradient_[k](i);
         const bool held = rule == Hold::OnBound
                               ? u == lo || u == hi
-                              : lo == hi || (u == lo && g >= 0.0) || (u == hi && g <= 0.0);
+                              : lo == hi || (u == lo && g >= -kept) || (u == hi && g <= kept);
         if (!held) mask |= Mask{1} << i;
       }
       free_mask_[k] = mask;
