@@ -214,7 +214,8 @@ TEST(BoxLq, AWarmStartHoldsItsComponentsOnBoundsUntilAFaceMinimiserReleasesThem)
 // active set) and both multipliers have the wrong sign, -1 and -0.2. Releasing both, the
 // Newton step goes towards the unconstrained minimiser (4.32, -3.68) and pushes u_1 straight
 // out again: a third factorisation with u_1 held. Releasing only the strongly wrong u_0
-// (release_fraction 0.7: -0.2 is within 70 % of -1), its step ends at the solution.
+// (release_fraction 0.7: u_1's 0.2 is less than 70 % of u_0's 1, so u_1 stays held), its
+// step ends at the solution, where u_1's multiplier is right-signed.
 TEST(BoxLq, AFaceMinimiserReleasesTheStronglyWrongSignedBoundsFirst) {
   BoxLqSolver<1, 2>::Problem p;
   p.horizon = 1;
