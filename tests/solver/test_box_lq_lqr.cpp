@@ -239,7 +239,7 @@ TEST(BoxLq, AFaceMinimiserReleasesTheStronglyWrongSignedBoundsFirst) {
     EXPECT_NEAR(solver.gradient().front()(1), 0.7, 1e-12) << fraction;
     EXPECT_EQ(stats.factorisations, fraction == 0.0 ? 3 : 2) << fraction;
   }
-  EXPECT_EQ(BoxLqParams{}.release_fraction, 0.7);
+  EXPECT_EQ(BoxLqParams{}.release_fraction, 0.0);
 }
 
 TEST(BoxLq, SingularInputWeightIsRegularisedAndSolvedExactly) {

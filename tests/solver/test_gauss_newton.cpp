@@ -599,6 +599,14 @@ TEST(GaussNewton, RejectsBadParams) {
   p = {};
   p.interior_start_horizon = 0;
   EXPECT_THROW(Solver(kHorizon, p), std::invalid_argument);
+  for (const double fraction : {-0.1, 1.0, std::nan("")}) {
+    p = {};
+    p.qp_release_fraction = fraction;
+    EXPECT_THROW(Solver(kHorizon, p), std::invalid_argument) << fraction;
+  }
+  // The QPs release only the strongly wrong-signed bounds (solver/box_lq.hpp), unlike
+  // BoxLqSolver's default.
+  EXPECT_EQ(GaussNewtonParams{}.qp_release_fraction, 0.7);
   EXPECT_THROW(Solver(0), std::invalid_argument);
   // The ALM refuses Gauss-Newton for a problem without a model.
   struct NoModel {

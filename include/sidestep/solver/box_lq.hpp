@@ -118,8 +118,9 @@ struct BoxLqParams {
   /// Which held components a face minimiser releases (in [0, 1)): those whose multiplier has
   /// the wrong sign by at least this fraction of the largest wrong-signed one (0: every
   /// wrong-signed one at once). The rest stay held until a later face minimiser, where they
-  /// are released if still wrong. See solve() for why 0.7.
-  double release_fraction = 0.7;
+  /// are released if still wrong. The NMPC's Gauss-Newton QPs use 0.7
+  /// (GaussNewtonParams::qp_release_fraction); solve() has why, and why not by default.
+  double release_fraction = 0.0;
 };
 
 /// Where a solve starts its active-set iterations (BoxLqSolver::solve).
@@ -283,7 +284,12 @@ class BoxLqSolver {
     // the median step by 8 % and 10 %; at N = 10 and 40, on the dense field and on
     // sphere-crossing-target the factorisations fell by 3-23 % and no median rose (the
     // measurement is in the commit message: "Box QP: release the strongly wrong-signed
-    // bounds first"). 0.5-0.95 did about as well; 1 would release nothing.
+    // bounds first"). 0.5-0.95 did about as well; 1 would release nothing. Not the default:
+    // on one of the 300 strongly unstable instances of tests/solver/test_box_lq.cpp (||H||
+    // 2e11, the x86-64 baseline build) 0.7 led to a face whose Riccati recursion met a
+    // non-positive pivot in rounding, and the solve ended NotFinite where releasing every
+    // wrong-signed component converged; the NMPC treats such a QP as non-convex (more
+    // damping), the default solver should not fail on a convex problem.
     set_working_set(Hold::OnBound);
     // After a full Newton step the iterate is the minimiser of its face up to rounding. If
     // the residual is still above tolerance (tolerance 0, or a badly scaled problem) one

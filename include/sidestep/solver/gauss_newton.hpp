@@ -129,6 +129,10 @@ struct GaussNewtonParams {
   /// (BoxLqStart::Interior). It pays at long horizons and costs at short ones (the header
   /// has the measurements).
   int interior_start_horizon = 24;
+  /// BoxLqParams::release_fraction of the QPs, in [0, 1): at a face minimiser only the
+  /// held components wrong-signed by at least this fraction of the most wrong-signed one are
+  /// released (solver/box_lq.hpp has the measurements).
+  double qp_release_fraction = 0.7;
 };
 
 /// Throws std::invalid_argument naming the first bad field.
@@ -148,6 +152,8 @@ inline void validate(const GaussNewtonParams& params) {
   if (params.max_qp_iterations < 1) fail("max_qp_iterations", ">= 1", params.max_qp_iterations);
   if (params.interior_start_horizon < 1)
     fail("interior_start_horizon", ">= 1", params.interior_start_horizon);
+  if (!(params.qp_release_fraction >= 0.0 && params.qp_release_fraction < 1.0))
+    fail("qp_release_fraction", "in [0, 1)", params.qp_release_fraction);
 }
 
 /// A problem Gauss-Newton can solve: an AlmProblem over stacked inputs (n = kNu N) that
@@ -372,6 +378,7 @@ class GaussNewtonSolver {
   static BoxLqParams qp_params(const GaussNewtonParams& params) {
     BoxLqParams p;
     p.max_iterations = params.max_qp_iterations;
+    p.release_fraction = params.qp_release_fraction;
     return p;
   }
 
