@@ -180,6 +180,19 @@ TEST(BoxLq, AnUnboundedSolveFactorisesEachStageOnceAndAWarmStartAtTheSolutionNon
   EXPECT_EQ(warm.factorisations, 0);
 }
 
+// One stage, no state cost, H = R = [1 0.9; 0.9 1], u in [0, 1]^2: the two-input QP of the
+// working-set tests below (each gives its own r and start).
+BoxLqSolver<1, 2>::Problem coupled_unit_box_problem() {
+  BoxLqSolver<1, 2>::Problem p;
+  p.horizon = 1;
+  p.q.setZero();
+  p.q_terminal.setZero();
+  p.r << 1.0, 0.9, 0.9, 1.0;
+  p.u_min << 0.0, 0.0;
+  p.u_max << 1.0, 1.0;
+  return p;
+}
+
 // min 1/2 u'Hu + r'u over [0, 1]^2 (one stage, no state cost), H = [1 0.9; 0.9 1],
 // r = (-0.5, -1.2), from u = (0, 0.5): the solution is (0, 1), both on bounds, with
 // multipliers g = Hu + r = (0.4, -0.2) of the right signs. At the start the gradient pushes
@@ -188,13 +201,7 @@ TEST(BoxLq, AnUnboundedSolveFactorisesEachStageOnceAndAWarmStartAtTheSolutionNon
 // a bound at the start (the warm start's active set) factorises once; releasing u_0 by the
 // gradient's sign would factorise twice (the second time with u_0 held again).
 TEST(BoxLq, AWarmStartHoldsItsComponentsOnBoundsUntilAFaceMinimiserReleasesThem) {
-  BoxLqSolver<1, 2>::Problem p;
-  p.horizon = 1;
-  p.q.setZero();
-  p.q_terminal.setZero();
-  p.r << 1.0, 0.9, 0.9, 1.0;
-  p.u_min << 0.0, 0.0;
-  p.u_max << 1.0, 1.0;
+  const BoxLqSolver<1, 2>::Problem p = coupled_unit_box_problem();
   BoxLqSolver<1, 2> solver(p);
   BoxLqSolver<1, 2>::LinearCost linear;
   linear.r << -0.5, -1.2;
@@ -217,13 +224,7 @@ TEST(BoxLq, AWarmStartHoldsItsComponentsOnBoundsUntilAFaceMinimiserReleasesThem)
 // (release_fraction 0.7: u_1's 0.2 is less than 70 % of u_0's 1, so u_1 stays held), its
 // step ends at the solution, where u_1's multiplier is right-signed.
 TEST(BoxLq, AFaceMinimiserReleasesTheStronglyWrongSignedBoundsFirst) {
-  BoxLqSolver<1, 2>::Problem p;
-  p.horizon = 1;
-  p.q.setZero();
-  p.q_terminal.setZero();
-  p.r << 1.0, 0.9, 0.9, 1.0;
-  p.u_min << 0.0, 0.0;
-  p.u_max << 1.0, 1.0;
+  const BoxLqSolver<1, 2>::Problem p = coupled_unit_box_problem();
   BoxLqSolver<1, 2>::LinearCost linear;
   linear.r << -1.0, -0.2;
   const std::vector<Eigen::Vector2d> start{Eigen::Vector2d(0.0, 0.0)};
