@@ -21,8 +21,15 @@
 //                               the target against the noise: with the seed's zero input
 //                               weight each such problem is a bang-bang correction of a few
 //                               centimetres. At N = 20 and 40 those steps are most of the
-//                               500 and cost about 3x the flight's (static, N = 20: 0.25 and
-//                               0.08 ms); at N = 10 the run arrives only after ~20 s.
+//                               500 and cost about 3x the flight's (static, N = 20: 0.20 and
+//                               0.066 ms on 2026-12-15); at N = 10 the run arrives only after
+//                               ~20 s.
+//   multi_round_steps,          steps whose solve took more than one ALM round (a
+//   multi_round_median_us,      constraint that the shifted multipliers did not settle),
+//   multi_round_mean_iterations their median wall time and their mean inner iterations. On
+//                               the dynamic-obstacle replay they are the steps where the
+//                               sphere sweeps over the hovering drone; they lie above the
+//                               median, which the one-round steps after arrival set.
 //
 // Cases: N in {10, 20, 40} x M in {1, 4, 16} (M = 1 is the seed's sphere; the others are
 // added around the path of the seed's run at that N, a third of them reaching into it so
@@ -169,7 +176,12 @@ void replay(benchmark::State& state, int horizon, int num_spheres,
   const std::span<const Sphere> spheres(s.obstacles);
 
   std::vector<double> step_us, step_cpu_us, before_arrival_us, after_arrival_us;
+  // Steps whose solve took more than one ALM round (a constraint the shifted multipliers did
+  // not settle), and their times and QPs (Gauss-Newton) or PANOC iterations.
+  std::vector<double> multi_round_us;
+  double multi_round_iterations = 0.0;
   step_us.reserve(rec.states.size() * 8);
+  multi_round_us.reserve(rec.states.size() * 8);
   step_cpu_us.reserve(rec.states.size() * 8);
   before_arrival_us.reserve(rec.states.size() * 8);
   after_arrival_us.reserve(rec.states.size() * 8);
@@ -192,6 +204,10 @@ void replay(benchmark::State& state, int horizon, int num_spheres,
       step_us.push_back(1e6 * seconds);
       (rec.times[k] < rec.arrival ? before_arrival_us : after_arrival_us).push_back(1e6 * seconds);
       iterations += command.iterations;
+      if (controller.last_stats().outer_iterations > 1) {
+        multi_round_us.push_back(1e6 * seconds);
+        multi_round_iterations += command.iterations;
+      }
       max_violation = std::max(max_violation, command.constraint_violation);
       if (command.status != sidestep::SolverStatus::Converged) ++unconverged;
       if (command.status == sidestep::SolverStatus::MaxIterations) ++budget_steps;
@@ -218,6 +234,12 @@ void replay(benchmark::State& state, int horizon, int num_spheres,
       before_arrival_us.empty() ? nan : percentile(before_arrival_us, 0.5);
   state.counters["after_arrival_median_us"] =
       after_arrival_us.empty() ? nan : percentile(after_arrival_us, 0.5);
+  const double multi_round_steps = static_cast<double>(multi_round_us.size());
+  state.counters["multi_round_steps"] = multi_round_steps / static_cast<double>(state.iterations());
+  state.counters["multi_round_median_us"] =
+      multi_round_us.empty() ? nan : percentile(multi_round_us, 0.5);
+  state.counters["multi_round_mean_iterations"] =
+      multi_round_us.empty() ? nan : multi_round_iterations / multi_round_steps;
 }
 
 void BM_Replay(benchmark::State& state) {
