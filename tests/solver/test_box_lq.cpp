@@ -117,6 +117,76 @@ TEST(BoxLq, RandomInstancesSatisfyKktConditionsWithinOneEMinusEight) {
   RecordProperty("max_iterations", summary.max_iterations);
 }
 
+struct UpdateSummary {
+  int solves = 0;
+  int factorisations = 0;            // with factor_updates
+  int updates = 0;                   // stage updates, with factor_updates
+  int reference_factorisations = 0;  // without
+  double worst_kkt = 0.0;
+  double worst_difference = 0.0;  // between the results with and without
+};
+
+// Each instance solved cold, then warm from that solution for a moved x0 (the MPC's pattern:
+// the cached factors of the first solve are updated in the second), with and without
+// BoxLqParams::factor_updates.
+template <int NX, int NU>
+void check_factor_updates(unsigned seed, int count, UpdateSummary& summary) {
+  std::mt19937 rng(seed);
+  std::uniform_int_distribution<int> horizon(1, 25);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  for (int trial = 0; trial < count; ++trial) {
+    Instance<NX, NU> in = random_instance<NX, NU>(rng, horizon(rng));
+    BoxLqParams params;
+    params.factor_updates = true;
+    BoxLqSolver<NX, NU> solver(in.problem, params);
+    BoxLqSolver<NX, NU> reference(in.problem);
+    for (int solve = 0; solve < 2; ++solve) {
+      if (solve == 1) {
+        for (int i = 0; i < NX; ++i) in.x0(i) += 0.5 * normal(rng);
+      }
+      const BoxLqStats stats = solver.solve(in.x0, in.linear);
+      const BoxLqStats reference_stats = reference.solve(in.x0, in.linear);
+      ASSERT_EQ(stats.status, SolverStatus::Converged) << "trial " << trial << " solve " << solve;
+      ASSERT_EQ(reference_stats.status, SolverStatus::Converged);
+      const Kkt kkt = kkt_conditions(in, solver.inputs());
+      EXPECT_LE(kkt.worst(), 1e-8) << "trial " << trial << " solve " << solve;
+      EXPECT_EQ(kkt.primal, 0.0);
+      summary.worst_kkt = std::max(summary.worst_kkt, kkt.worst());
+      for (std::size_t k = 0; k < solver.inputs().size(); ++k) {
+        summary.worst_difference = std::max(
+            summary.worst_difference,
+            (solver.inputs()[k] - reference.inputs()[k]).template lpNorm<Eigen::Infinity>());
+      }
+      EXPECT_EQ(reference_stats.factor_updates, 0);
+      ++summary.solves;
+      summary.factorisations += stats.factorisations;
+      summary.updates += stats.factor_updates;
+      summary.reference_factorisations += reference_stats.factorisations;
+    }
+  }
+}
+
+// factor_updates ends at the same exact minimiser, with stage updates in place of many of the
+// stage factorisations (each update replacing one: the two counts sum to at least the
+// reference's less what the updates saved further down).
+TEST(BoxLq, FactorUpdatesReachTheSameMinimiserWithFewerFactorisations) {
+  UpdateSummary summary;
+  check_factor_updates<6, 3>(1, 150, summary);
+  check_factor_updates<4, 2>(2, 150, summary);
+  check_factor_updates<3, 1>(3, 100, summary);
+  check_factor_updates<8, 4>(4, 60, summary);
+  EXPECT_EQ(summary.solves, 920);
+  EXPECT_LE(summary.worst_difference, 1e-9);
+  // The updates run, and replace factorisations (measured: see RecordProperty).
+  EXPECT_GE(summary.updates, summary.reference_factorisations / 10);
+  EXPECT_LE(summary.factorisations, summary.reference_factorisations * 9 / 10);
+  RecordProperty("worst_kkt", scientific(summary.worst_kkt));
+  RecordProperty("worst_difference", scientific(summary.worst_difference));
+  RecordProperty("factorisations", summary.factorisations);
+  RecordProperty("updates", summary.updates);
+  RecordProperty("reference_factorisations", summary.reference_factorisations);
+}
+
 // The interior start ends at the same exact minimiser, on the same instances (with one-sided,
 // fixed and unbounded components among them); its interior-point iterations must have run.
 TEST(BoxLq, InteriorStartReachesTheSameMinimiserOnRandomInstances) {

@@ -76,6 +76,7 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cmath>
 #include <cstddef>
@@ -121,6 +122,12 @@ struct BoxLqParams {
   /// are released if still wrong. The NMPC's Gauss-Newton QPs use 0.7
   /// (GaussNewtonParams::qp_release_fraction); solve() has why, and why not by default.
   double release_fraction = 0.0;
+  /// When a step changes the free set of stage k only (the stages after it keep theirs),
+  /// update the cached factors of stages k-1..0 by the rank-one terms of the change of
+  /// P_k instead of re-factorising them (see factorise()). Same minimiser; fewer
+  /// instructions per bound change. The NMPC's Gauss-Newton QPs use it
+  /// (GaussNewtonParams::qp_factor_updates); factorise() has why not by default.
+  bool factor_updates = false;
 };
 
 /// Where a solve starts its active-set iterations (BoxLqSolver::solve).
@@ -135,6 +142,8 @@ struct BoxLqStats {
   /// Stage factorisations of the Riccati recursion (the dominant cost: a step re-factorises
   /// the stages from the last one whose free set changed back to stage 0).
   int factorisations = 0;
+  /// Stage factors updated by rank-one terms instead (BoxLqParams::factor_updates).
+  int factor_updates = 0;
   int interior_iterations = 0;  ///< with BoxLqStart::Interior (their factorisations count above)
   double kkt_residual = std::numeric_limits<double>::infinity();  ///< as in BoxLqParams
   double cost = std::numeric_limits<double>::quiet_NaN();         ///< objective at the result
@@ -247,6 +256,7 @@ class BoxLqSolver {
       return stats;
     }
     stage_factorisations_ = 0;
+    stage_updates_ = 0;
     for (auto& u : inputs_) u = project(u.allFinite() ? u : Input::Zero());
     if (start == BoxLqStart::Interior) {
       const bool finite = interior_phase(x0, stats.interior_iterations);
@@ -257,6 +267,7 @@ class BoxLqSolver {
       }
       factor_valid_from_ = problem_.horizon;
       stats.factorisations = stage_factorisations_;
+      stats.factor_updates = stage_updates_;
       if (!finite) {
         stats.status = SolverStatus::NotFinite;
         return stats;
@@ -320,6 +331,7 @@ class BoxLqSolver {
       }
       const Step step = take_step(x0);
       stats.factorisations = stage_factorisations_;
+      stats.factor_updates = stage_updates_;
       if (step == Step::NotFinite) {
         stats.status = SolverStatus::NotFinite;
         return stats;
@@ -442,6 +454,10 @@ class BoxLqSolver {
   enum class Step { FullNewton, Projected, ToBound, NotFinite };
 
   static constexpr int kMaxArcHalvings = 30;  // arc points tried per iteration
+  // Rank-one terms a factor update carries (factor_updates): measured with 3, 5 and 8 on the
+  // NMPC replays, 5 and 8 alike, 3 within 0.5 %; at 5 terms an update costs about what a
+  // stage factorisation does.
+  static constexpr int kMaxChangeTerms = 5;
 
 
   static bool is_free(Mask mask, int i) { return ((mask >> i) & 1u) != 0; }
@@ -751,12 +767,44 @@ class BoxLqSolver {
 
   // Riccati factorisation for the current free sets, reusing the cached tail: stage k is
   // valid while its free set and those of all later stages match the cached ones.
+  //
+  // With factor_updates, a stage whose cached factors are valid for its free set but whose
+  // P_{k+1} changed is updated instead of re-factorised. A change of P_{k+1} by sigma v v'
+  // changes the stage's KKT matrix [R + B'PB, G; G', Q + A'PA] by sigma w w', w = (B'v, A'v),
+  // and the Schur complement of a rank-one update is a rank-one update: with b = B'v (its
+  // held entries dropped), h = H_FF^{-1} b, gamma = sigma / (1 + sigma b'h) and the
+  // closed-loop z = (A + BK)'v = A'v + K'b,
+  //   H_FF^{-1} -= gamma h h',   K -= gamma h z',   P_k += gamma z z',
+  // and the next stage down sees the change gamma z z' (a Sherman-Morrison step; ~150
+  // multiply-adds per term against ~700 for a stage factorisation). A stage whose free set
+  // changed is factorised, and the change of its P_k (rank one per component freed or held,
+  // plus the terms from above) is split into rank-one terms by symmetric pivoting on the
+  // difference of the new and the cached P_k; more than kMaxChangeTerms of them, a
+  // difference the terms do not reproduce to 1e-11 of P's size, or a pivot 1 + sigma b'h
+  // <= 1e-12 (a downdate that would leave H_FF barely positive definite) end the updates:
+  // the stages below are factorised as without them. Why: on the NMPC's hover QPs
+  // (bench/bench_nmpc.cpp) a step changes one or two bounds and each change re-factorised
+  // every stage below it. Over the seed's replays at N = 20 (no clock): -13.6 % instructions
+  // (static-obstacle), -9.6 % (dynamic), -11.9 % (dense-field) under callgrind, the iterates
+  // the same to rounding (replay checksums equal to 10 digits), and bench_nmpc's median step
+  // -9 % (static) and -5 % (dynamic) in CPU time (the commit message has the commands:
+  // "Box QP: update the Riccati factors by rank-one terms at a bound change"). Why not by
+  // default: the updates carry the rounding of the factors they start
+  // from through every later change of the solve, where a re-factorisation starts afresh;
+  // the strongly unstable instances of tests/solver/test_box_lq.cpp (||H|| up to 2e11) are
+  // solved without them, and the NMPC treats a QP that fails as non-convex (more damping).
   bool factorise() {
     int k = problem_.horizon - 1;
     while (k >= factor_valid_from_ && free_mask_[static_cast<std::size_t>(k)] ==
                                           factor_mask_[static_cast<std::size_t>(k)]) {
       --k;
     }
+    if (params_.factor_updates) return factorise_with_updates(k);
+    return factorise_from(k);
+  }
+
+  // Stages k..0 factorised afresh (the cache of those above is valid).
+  bool factorise_from(int k) {
     for (; k >= 0; --k) {
       const auto stage = static_cast<std::size_t>(k);
       ++stage_factorisations_;
@@ -766,6 +814,82 @@ class BoxLqSolver {
       }
       factor_mask_[stage] = free_mask_[stage];
       factor_valid_from_ = k;
+    }
+    return true;
+  }
+
+  // Stages k..0 with factor_updates (see factorise()): stage k's free set changed or its
+  // cache is invalid; below it a valid stage with an unchanged free set is updated.
+  bool factorise_with_updates(int k) {
+    const int valid_from = factor_valid_from_;  // stages below it have no valid cache
+    bool have_terms = false;  // change_terms_ hold the change of P_{k+1}
+    for (; k >= 0; --k) {
+      const auto stage = static_cast<std::size_t>(k);
+      const bool cached = k >= valid_from;
+      if (cached && have_terms && free_mask_[stage] == factor_mask_[stage]) {
+        ++stage_updates_;
+        if (!update_stage(stage)) {
+          // A pivot too small: the stage's factors are part-updated, re-factorise from here.
+          return factorise_from(k);
+        }
+        factor_valid_from_ = k;
+        continue;
+      }
+      const StateMatrix cached_cost_to_go = cost_to_go_[stage];
+      ++stage_factorisations_;
+      if (!factorise_stage(stage)) {
+        factor_valid_from_ = k + 1;
+        return false;
+      }
+      factor_mask_[stage] = free_mask_[stage];
+      factor_valid_from_ = k;
+      have_terms = cached && split_change(cost_to_go_[stage] - cached_cost_to_go,
+                                          std::max(cost_to_go_[stage].cwiseAbs().maxCoeff(),
+                                                   cached_cost_to_go.cwiseAbs().maxCoeff()));
+    }
+    return true;
+  }
+
+  // change = sum_t sigma_t v_t v_t' (sigma_t = +-1) into change_terms_, by symmetric pivoting
+  // on the largest diagonal entry; false if that needs more than kMaxChangeTerms terms or
+  // leaves more than 1e-11 scale (scale: the size of P) unexplained.
+  bool split_change(StateMatrix change, double scale) {
+    num_change_terms_ = 0;
+    if (!(scale > 0.0) || !std::isfinite(scale)) return false;
+    for (int t = 0; t < NX; ++t) {
+      int j = 0;
+      change.diagonal().cwiseAbs().maxCoeff(&j);
+      const double pivot = change(j, j);
+      if (!(std::abs(pivot) > 1e-13 * scale)) break;
+      if (num_change_terms_ == kMaxChangeTerms) return false;
+      RankOneTerm& term = change_terms_[static_cast<std::size_t>(num_change_terms_++)];
+      term.sigma = pivot > 0.0 ? 1.0 : -1.0;
+      term.v = change.col(j) / std::sqrt(std::abs(pivot));
+      change.noalias() -= term.sigma * term.v * term.v.transpose();
+    }
+    return change.cwiseAbs().maxCoeff() <= 1e-11 * scale;
+  }
+
+  // Stage k's factors after P_{k+1} changed by change_terms_ (see factorise()), the terms
+  // replaced by those of P_k's change. false: a pivot 1 + sigma b'h was not > 1e-12.
+  bool update_stage(std::size_t k) {
+    InputWeight& h_inverse = hessian_inverse_[k];
+    GainMatrix& gain = gain_[k];
+    StateMatrix& p = cost_to_go_[k];
+    for (int t = 0; t < num_change_terms_; ++t) {
+      RankOneTerm& term = change_terms_[static_cast<std::size_t>(t)];
+      const Input b = b_[k].transpose_times(term.v);  // held entries meet zero rows of H^{-1}
+      const Input h = h_inverse * b;
+      const double pivot = 1.0 + term.sigma * b.dot(h);
+      if (!(pivot > 1e-12)) return false;
+      const double gamma = term.sigma / pivot;
+      const State z = a_[k].transpose_times(term.v) + gain.transpose() * b;
+      const Input gamma_h = gamma * h;
+      gain.noalias() -= gamma_h * z.transpose();
+      h_inverse.noalias() -= gamma_h * h.transpose();
+      p.noalias() += (gamma * z) * z.transpose();  // z z' is exactly symmetric
+      term.sigma = gamma;
+      term.v = z;
     }
     return true;
   }
@@ -1161,6 +1285,15 @@ class BoxLqSolver {
   std::vector<Mask> factor_mask_;             // N
   int factor_valid_from_ = 0;
   int stage_factorisations_ = 0;  // in this solve (BoxLqStats::factorisations)
+  int stage_updates_ = 0;         // in this solve (BoxLqStats::factor_updates)
+  // The change of the cost-to-go below the stage factorise() is at, as rank-one terms
+  // sum_t sigma_t v_t v_t' (factor_updates; at most NX of them).
+  struct RankOneTerm {
+    double sigma = 0.0;
+    State v = State::Zero();
+  };
+  std::array<RankOneTerm, static_cast<std::size_t>(NX)> change_terms_{};
+  int num_change_terms_ = 0;
 
   // The interior start's workspace (N each): the barrier's curvature z/s and gradient term,
   // added to the LQ problem only during it (zero otherwise); the bound multipliers, their

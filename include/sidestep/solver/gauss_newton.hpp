@@ -133,6 +133,9 @@ struct GaussNewtonParams {
   /// held components wrong-signed by at least this fraction of the most wrong-signed one are
   /// released (solver/box_lq.hpp has the measurements).
   double qp_release_fraction = 0.7;
+  /// BoxLqParams::factor_updates of the QPs: a bound change updates the Riccati factors of
+  /// the stages below it instead of re-factorising them (solver/box_lq.hpp, factorise()).
+  bool qp_factor_updates = true;
 };
 
 /// Throws std::invalid_argument naming the first bad field.
@@ -379,6 +382,7 @@ class GaussNewtonSolver {
     BoxLqParams p;
     p.max_iterations = params.max_qp_iterations;
     p.release_fraction = params.qp_release_fraction;
+    p.factor_updates = params.qp_factor_updates;
     return p;
   }
 
