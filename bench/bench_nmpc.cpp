@@ -21,9 +21,9 @@
 //                               the target against the noise: with the seed's zero input
 //                               weight each such problem is a bang-bang correction of a few
 //                               centimetres. At N = 20 and 40 those steps are most of the
-//                               500 and cost about 3x the flight's (static, N = 20: 0.20 and
-//                               0.066 ms on 2026-12-15); at N = 10 the run arrives only after
-//                               ~20 s.
+//                               500 and cost 2-3x the flight's (static, N = 20: 0.17 and
+//                               0.066 ms on 2026-12-15, 6b23019); at N = 10 the run arrives
+//                               only after ~20 s.
 //   multi_round_steps,          steps whose solve took more than one ALM round (a
 //   multi_round_median_us,      constraint that the shifted multipliers did not settle),
 //   multi_round_mean_iterations their median wall time and their mean inner iterations. On
