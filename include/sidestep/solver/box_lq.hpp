@@ -45,6 +45,9 @@
 //   (stage k is reused while the free sets and data of stages k..N-1 are unchanged), across
 //   iterations and across solves: in a closed loop with a steady active set a solve is
 //   products only. set_stage(k) invalidates the cache of stages 0..k.
+//   With BoxLqParams::factor_updates (the NMPC's QPs), a change of the free set at stage k
+//   updates the factors of stages k-1..0 by rank-one terms instead of re-factorising them
+//   (factorise() has the algebra and the measurements).
 //
 // Interior start (solve(x0, BoxLqStart::Interior)): before the active-set iterations, a few
 // primal-dual interior-point iterations (Mehrotra's predictor-corrector) on the box, each one
@@ -835,7 +838,7 @@ class BoxLqSolver {
         factor_valid_from_ = k;
         continue;
       }
-      const StateMatrix cached_cost_to_go = cost_to_go_[stage];
+      const StateMatrix cached_cost_to_go = cost_to_go_[stage];  // P_k before (if cached)
       ++stage_factorisations_;
       if (!factorise_stage(stage)) {
         factor_valid_from_ = k + 1;
