@@ -593,17 +593,26 @@ class BoxLqSolver {
     ByGradient,
   };
 
-  // The largest inward push -g (lower bound) or g (upper bound) of a component on a bound:
-  // the most wrong-signed multiplier, 0 when there is none.
+  // How hard the gradient pushes component i of stage k into the box from the bound it is
+  // on: -g at u_min, g at u_max (> 0: its multiplier has the wrong sign); NaN off the
+  // bounds, so that every comparison with it is false. For u_min < u_max (the callers skip
+  // fixed components). The one sign test of largest_inward_gradient, set_working_set and
+  // held_components_optimal.
+  double inward_push(std::size_t k, int i) const {
+    const double u = inputs_[k](i), g = gradient_[k](i);
+    if (u == problem_.u_min(i)) return -g;
+    if (u == problem_.u_max(i)) return g;
+    return std::numeric_limits<double>::quiet_NaN();
+  }
+
+  // The largest inward push of a component on a bound: the most wrong-signed multiplier, 0
+  // when there is none.
   double largest_inward_gradient() const {
     double largest = 0.0;
     for (std::size_t k = 0; k < inputs_.size(); ++k) {
       for (int i = 0; i < NU; ++i) {
-        const double lo = problem_.u_min(i), hi = problem_.u_max(i);
-        const double u = inputs_[k](i), g = gradient_[k](i);
-        if (lo == hi) continue;
-        if (u == lo) largest = std::max(largest, -g);
-        if (u == hi) largest = std::max(largest, g);
+        if (problem_.u_min(i) == problem_.u_max(i)) continue;
+        largest = std::max(largest, inward_push(k, i));  // a NaN push leaves it
       }
     }
     return largest;
@@ -618,10 +627,9 @@ class BoxLqSolver {
       Mask mask = 0;
       for (int i = 0; i < NU; ++i) {
         const double lo = problem_.u_min(i), hi = problem_.u_max(i);
-        const double u = inputs_[k](i), g = gradient_[k](i);
-        const bool held = rule == Hold::OnBound
-                              ? u == lo || u == hi
-                              : lo == hi || (u == lo && g >= -kept) || (u == hi && g <= kept);
+        const double u = inputs_[k](i);
+        const bool held = rule == Hold::OnBound ? u == lo || u == hi
+                                                : lo == hi || inward_push(k, i) <= kept;
         if (!held) mask |= Mask{1} << i;
       }
       free_mask_[k] = mask;
@@ -634,11 +642,8 @@ class BoxLqSolver {
   bool held_components_optimal() const {
     for (std::size_t k = 0; k < inputs_.size(); ++k) {
       for (int i = 0; i < NU; ++i) {
-        if (is_free(free_mask_[k], i)) continue;
-        const double lo = problem_.u_min(i), hi = problem_.u_max(i);
-        const double u = inputs_[k](i), g = gradient_[k](i);
-        if (lo == hi) continue;
-        if (!((u == lo && g >= 0.0) || (u == hi && g <= 0.0))) return false;
+        if (is_free(free_mask_[k], i) || problem_.u_min(i) == problem_.u_max(i)) continue;
+        if (!(inward_push(k, i) <= 0.0)) return false;
       }
     }
     return true;
@@ -809,15 +814,21 @@ class BoxLqSolver {
   // Stages k..0 factorised afresh (the cache of those above is valid).
   bool factorise_from(int k) {
     for (; k >= 0; --k) {
-      const auto stage = static_cast<std::size_t>(k);
-      ++stage_factorisations_;
-      if (!factorise_stage(stage)) {
-        factor_valid_from_ = k + 1;
-        return false;
-      }
-      factor_mask_[stage] = free_mask_[stage];
-      factor_valid_from_ = k;
+      if (!factorise_and_cache(k)) return false;
     }
+    return true;
+  }
+
+  // Stage k factorised, counted and cached (valid from k on), or false (valid from k + 1).
+  bool factorise_and_cache(int k) {
+    const auto stage = static_cast<std::size_t>(k);
+    ++stage_factorisations_;
+    if (!factorise_stage(stage)) {
+      factor_valid_from_ = k + 1;
+      return false;
+    }
+    factor_mask_[stage] = free_mask_[stage];
+    factor_valid_from_ = k;
     return true;
   }
 
@@ -839,13 +850,7 @@ class BoxLqSolver {
         continue;
       }
       const StateMatrix cached_cost_to_go = cost_to_go_[stage];  // P_k before (if cached)
-      ++stage_factorisations_;
-      if (!factorise_stage(stage)) {
-        factor_valid_from_ = k + 1;
-        return false;
-      }
-      factor_mask_[stage] = free_mask_[stage];
-      factor_valid_from_ = k;
+      if (!factorise_and_cache(k)) return false;
       have_terms = cached && split_change(cost_to_go_[stage] - cached_cost_to_go,
                                           std::max(cost_to_go_[stage].cwiseAbs().maxCoeff(),
                                                    cached_cost_to_go.cwiseAbs().maxCoeff()));
