@@ -73,6 +73,17 @@
 // times the unrolled product (callgrind on the NMPC replay: 45% of all instructions were in
 // those kernels). A lazy product must not alias its destination, hence the `next`
 // temporaries. Together: 1.5x fewer instructions per NMPC step.
+// A lazy product whose left operand is a transpose (a row-major view) has no packet path: in
+// a sum with other terms Eigen then evaluates the whole sum coefficient by coefficient, each
+// one a scalar dot product over a strided row, so the vectorised product beside it is lost as
+// well (evaluate_gradient's Q_k x_k + S_k'u_k + q_k compiled to a scalar loop of ~40
+// instructions per state component). Hence S_k' and the gain K_k' are stored column-major
+// (s_transposed_, gain_transposed_: K' is what factorise_stage forms, what newton_step's
+// backward sweep and update_stage multiply with, and K x is three contiguous dot products),
+// and each product in such a sum is evaluated into its own temporary first. On the seed's
+// dynamic-obstacle replay at N = 20 (no clock, callgrind, the same recorded states): 6.29 G
+// -> 5.37 G instructions (-14.6 %), evaluate_gradient -52 %, newton_step -23 %, update_stage
+// -28 %, the same iterations.
 //
 // Setup (the constructor) validates and allocates; solve() allocates nothing, throws
 // nothing and returns a status.
@@ -207,7 +218,7 @@ class BoxLqSolver {
     feedforward_.resize(n);
     cost_to_go_.resize(n + 1);
     hessian_inverse_.resize(n);
-    gain_.resize(n);
+    gain_transposed_.resize(n);
     factor_mask_.resize(n);
     for (auto* v : {&barrier_curvature_, &barrier_gradient_, &lower_multiplier_, &upper_multiplier_,
                     &lower_multiplier_step_, &upper_multiplier_step_, &predictor_step_}) {
@@ -221,6 +232,7 @@ class BoxLqSolver {
     r_.assign(n, problem_.r);
     proximal_center_.assign(n, Input::Zero());
     s_.assign(n, GainMatrix::Zero());
+    s_transposed_.assign(n, InputMatrix::Zero());
     affine_.assign(n, State::Zero());
     q_linear_.assign(n, State::Zero());
     r_linear_.assign(n, Input::Zero());
@@ -392,6 +404,7 @@ class BoxLqSolver {
                  const State& q_linear, const Input& r_linear) noexcept {
     const auto stage = static_cast<std::size_t>(k);
     s_[stage] = s;
+    s_transposed_[stage] = s.transpose();
     r_[stage] = r;
     a_[stage].assign(a);
     b_[stage].assign(b);
@@ -566,8 +579,9 @@ class BoxLqSolver {
     for (std::size_t k = n; k-- > 0;) {
       input_stage_term_[k] = r_[k] * inputs_[k] + s_[k].lazyProduct(states_[k]) + r_linear_[k] +
                            proximal_weight_ * (inputs_[k] - proximal_center_[k]);
-      state_stage_term_[k] = q_[k].lazyProduct(states_[k]) +
-                           s_[k].transpose().lazyProduct(inputs_[k]) + q_linear_[k];
+      const State qx = q_[k].lazyProduct(states_[k]);
+      const State su = s_transposed_[k].lazyProduct(inputs_[k]);
+      state_stage_term_[k] = qx + su + q_linear_[k];
       gradient_[k] = input_stage_term_[k] + b_[k].transpose_times(costate);
       const State previous = state_stage_term_[k] + a_[k].transpose_times(costate);
       costate = previous;
@@ -882,7 +896,7 @@ class BoxLqSolver {
   // replaced by those of P_k's change. false: a pivot 1 + sigma b'h was not > 1e-12.
   bool update_stage(std::size_t k) {
     InputWeight& h_inverse = hessian_inverse_[k];
-    GainMatrix& gain = gain_[k];
+    InputMatrix& gain_transposed = gain_transposed_[k];  // K'
     StateMatrix& p = cost_to_go_[k];
     for (int t = 0; t < num_change_terms_; ++t) {
       RankOneTerm& term = change_terms_[static_cast<std::size_t>(t)];
@@ -891,9 +905,9 @@ class BoxLqSolver {
       const double pivot = 1.0 + term.sigma * b.dot(h);
       if (!(pivot > 1e-12)) return false;
       const double gamma = term.sigma / pivot;
-      const State z = a_[k].transpose_times(term.v) + gain.transpose() * b;
+      const State z = a_[k].transpose_times(term.v) + gain_transposed * b;
       const Input gamma_h = gamma * h;
-      gain.noalias() -= gamma_h * z.transpose();
+      gain_transposed.noalias() -= z * gamma_h.transpose();
       h_inverse.noalias() -= gamma_h * h.transpose();
       p.noalias() += (gamma * z) * z.transpose();  // z z' is exactly symmetric
       term.sigma = gamma;
@@ -951,7 +965,7 @@ class BoxLqSolver {
     InputWeight h = r_[k] + b.transpose_multiplied(pb);
     h.diagonal().array() += proximal_weight_;
     h.diagonal() += barrier_curvature_[k];  // zero outside the interior start
-    InputMatrix g_transposed = s_[k].transpose() + b.left_multiplied(pa_transposed);  // G'
+    InputMatrix g_transposed = s_transposed_[k] + b.left_multiplied(pa_transposed);  // G'
     const Mask mask = free_mask_[k];
 
     // H with held rows/columns replaced by those of the identity: its inverse is H_FF^{-1}
@@ -972,7 +986,7 @@ class BoxLqSolver {
       h_inverse.col(i).setZero();
     }
     const InputMatrix gain_transposed = -g_transposed.lazyProduct(h_inverse);  // K'
-    gain_[k] = gain_transposed.transpose();
+    gain_transposed_[k] = gain_transposed;
     StateMatrix& p = cost_to_go_[k];
     p = q_[k] + a.left_multiplied(pa_transposed) +
         g_transposed.lazyProduct(gain_transposed.transpose());
@@ -1005,13 +1019,14 @@ class BoxLqSolver {
         if (!is_free(free_mask_[k], i)) e(i) = 0.0;
       }
       feedforward_[k] = -hessian_inverse_[k] * e;
-      const State previous = state_stage_term_[k] + a_[k].transpose_times(cost_to_go_linear) +
-                             gain_[k].transpose().lazyProduct(e);
+      const State feedback = gain_transposed_[k].lazyProduct(e);  // K'e
+      const State previous =
+          state_stage_term_[k] + a_[k].transpose_times(cost_to_go_linear) + feedback;
       cost_to_go_linear = previous;
     }
     State state_step = State::Zero();
     for (std::size_t k = 0; k < n; ++k) {
-      step_[k] = gain_[k].lazyProduct(state_step) + feedforward_[k];
+      step_[k] = gain_transposed_[k].transpose().lazyProduct(state_step) + feedforward_[k];
       const State next = a_[k].times(state_step) + b_[k].times(step_[k]);
       state_step = next;
     }
@@ -1262,6 +1277,7 @@ class BoxLqSolver {
   std::vector<StateMatrix> q_;       // Q_k, N
   std::vector<InputWeight> r_;       // R_k, N
   std::vector<GainMatrix> s_;        // S_k (nu x nx), N
+  std::vector<InputMatrix> s_transposed_;  // S_k' (nx x nu), N: see the header (Structure)
   std::vector<Input> proximal_center_;  // N: the proximal term's centres
   double proximal_weight_ = 0.0;        // its weight (0: none)
   std::vector<State> q_linear_;      // q_k, N
@@ -1289,7 +1305,7 @@ class BoxLqSolver {
   // factor_mask_.
   std::vector<StateMatrix> cost_to_go_;       // P_k, nx x nx, N + 1 (P_N = Q_N)
   std::vector<InputWeight> hessian_inverse_;  // H_FF^{-1} embedded with zeros, nu x nu, N
-  std::vector<GainMatrix> gain_;              // K_k on the free set, nu x nx, N
+  std::vector<InputMatrix> gain_transposed_;  // K_k' on the free set, nx x nu, N (header: why K')
   std::vector<Mask> factor_mask_;             // N
   int factor_valid_from_ = 0;
   int stage_factorisations_ = 0;  // in this solve (BoxLqStats::factorisations)
