@@ -72,6 +72,58 @@ TEST(StageMatrix, ReassignReplacesTheEntries) {
   EXPECT_EQ(m.transpose_multiplied(n), one_column.transpose() * n);
 }
 
+// assign() keeps the entry list while it covers the new matrix (the same structure, some
+// entries now zero) and reads the new values; a non-zero outside the list rebuilds it.
+TEST(StageMatrix, AListThatCoversTheNewMatrixIsKeptWithItsNewValues) {
+  std::mt19937 rng(7);
+  const Eigen::Matrix<double, 8, 8> first = random_matrix<8, 8>(rng, 0.3);
+  StageMatrix<8, 8> m(first);
+  const int listed = m.non_zeros();
+  ASSERT_GT(listed, 2);
+  // New values on the same positions, two of them zero.
+  Eigen::Matrix<double, 8, 8> second = first;
+  int zeroed = 0;
+  for (int e = 0; e < 64; ++e) {
+    if (second(e % 8, e / 8) == 0.0) continue;
+    second(e % 8, e / 8) = zeroed < 2 ? 0.0 : 3.0 * second(e % 8, e / 8) - 1.0;
+    ++zeroed;
+  }
+  m.assign(second);
+  EXPECT_EQ(m.non_zeros(), listed) << "the list covers the new matrix: kept";
+  const auto p = random_matrix<5, 8>(rng, 1.0);
+  const auto n = random_matrix<8, 4>(rng, 1.0);
+  const auto x = random_matrix<8, 1>(rng, 1.0);
+  const double tol = 1e-13;
+  EXPECT_LE((m.left_multiplied(p) - p * second).cwiseAbs().maxCoeff(), tol);
+  EXPECT_LE((m.transpose_multiplied(n) - second.transpose() * n).cwiseAbs().maxCoeff(), tol);
+  EXPECT_LE((m.times(x) - second * x).cwiseAbs().maxCoeff(), tol);
+  // One non-zero where the list has none: rebuilt, to the new matrix's non-zeros exactly.
+  Eigen::Matrix<double, 8, 8> third = second;
+  for (int e = 0; e < 64; ++e) {
+    if (first(e % 8, e / 8) == 0.0) {
+      third(e % 8, e / 8) = 0.5;
+      break;
+    }
+  }
+  m.assign(third);
+  EXPECT_EQ(m.non_zeros(), (third.array() != 0.0).count());
+  EXPECT_LE((m.left_multiplied(p) - p * third).cwiseAbs().maxCoeff(), tol);
+  EXPECT_LE((m.transpose_multiplied(n) - third.transpose() * n).cwiseAbs().maxCoeff(), tol);
+  // A NaN on a listed position reaches the products as in a dense product.
+  Eigen::Matrix<double, 8, 8> fourth = third;
+  int listed_row = 0, listed_col = 0;
+  for (int e = 0; e < 64; ++e) {
+    if (third(e % 8, e / 8) != 0.0) {
+      listed_row = e % 8, listed_col = e / 8;
+      break;
+    }
+  }
+  fourth(listed_row, listed_col) = std::numeric_limits<double>::quiet_NaN();
+  m.assign(fourth);
+  EXPECT_FALSE(m.left_multiplied(p).col(listed_col).allFinite());
+  EXPECT_TRUE(m.left_multiplied(p).col((listed_col + 1) % 8).allFinite());
+}
+
 TEST(StageMatrix, ANanEntryPropagatesAsInADenseProduct) {
   Eigen::Matrix<double, 8, 8> a = Eigen::Matrix<double, 8, 8>::Identity();
   a(2, 5) = std::numeric_limits<double>::quiet_NaN();

@@ -27,6 +27,16 @@
 // a zero (0 + (-0) was +0, now -0; equal, and harmless in later sums): the sums are taken in
 // the same order.
 //
+// The entry list is kept while it covers the matrix: assign() rebuilds it only when the new
+// matrix has a non-zero (or a NaN or infinity) where the list has no entry, and the products
+// read the values from the dense copy, so that a matrix with the same structure as the last
+// one (the NMPC writes each stage's Jacobians again at every Gauss-Newton iterate, with the
+// same structure) costs a copy and one vectorised test instead of a branch per entry. Entries
+// of the list that have become zero then add exact zeros. Why: the per-entry scan was ~5 % of
+// the NMPC's instructions. On the seed's dynamic-obstacle replay at N = 20 (callgrind, no
+// clock, the same recorded states): 5.35 G -> 5.04 G instructions (-5.8 %), the model writes
+// (NmpcProblem::rewrite_model with the QP's set_stage) 0.58 G -> 0.30 G, the same iterations.
+//
 // Header-only; nothing allocates, nothing throws.
 
 #include <Eigen/Core>
@@ -47,16 +57,21 @@ class StageMatrix {
   StageMatrix() noexcept { assign(Dense::Zero()); }
   explicit StageMatrix(const Dense& m) noexcept { assign(m); }
 
-  /// Stores m and its non-zero entries (column by column).
+  /// Stores m; its entry list (column by column) is rebuilt unless the current one covers
+  /// m's non-zeros (see the header).
   void assign(const Dense& m) noexcept {
     dense_ = m;
+    // |m| is zero wherever the list has no entry; NaN or infinity anywhere gives NaN: rebuilt.
+    if ((m.array().abs() * outside_.array()).sum() == 0.0) return;
     count_ = 0;
     for (int j = 0; j < Cols; ++j) {
       column_start_[static_cast<std::size_t>(j)] = static_cast<std::int16_t>(count_);
       for (int i = 0; i < Rows; ++i) {
-        if (m(i, j) != 0.0) {  // true for NaN: kept
+        const bool listed = m(i, j) != 0.0;  // true for NaN: kept
+        outside_(i, j) = listed ? 0.0 : 1.0;
+        if (listed) {
           entries_[static_cast<std::size_t>(count_++)] = {static_cast<std::int8_t>(i),
-                                                          static_cast<std::int8_t>(j), m(i, j)};
+                                                          static_cast<std::int16_t>(j * Rows + i)};
         }
       }
     }
@@ -65,6 +80,8 @@ class StageMatrix {
   }
 
   const Dense& dense() const noexcept { return dense_; }
+  /// Entries in the list: the non-zeros of the matrix it was built for, which include the
+  /// current matrix's (see the header).
   int non_zeros() const noexcept { return count_; }
 
   /// M x. Always dense: with SSE2 a fixed-size matrix-vector product costs about Cols
@@ -111,11 +128,11 @@ class StageMatrix {
  private:
   struct Entry {
     std::int8_t row = 0;
-    std::int8_t col = 0;
-    double value = 0.0;
+    std::int16_t index = 0;  // of the value in dense_ (column-major)
   };
 
   const Entry& entry(int e) const noexcept { return entries_[static_cast<std::size_t>(e)]; }
+  double value(const Entry& entry) const noexcept { return dense_.data()[entry.index]; }
 
   /// dst = sum over column j's entries of value * term(row): the first term assigned, the
   /// rest added (dst is zeroed only when the column has no entry). dst is a block of the
@@ -128,13 +145,16 @@ class StageMatrix {
       dst.setZero();
       return;
     }
-    dst = entry(begin).value * term(entry(begin).row);
-    for (int e = begin + 1; e < end; ++e) dst += entry(e).value * term(entry(e).row);
+    dst = value(entry(begin)) * term(entry(begin).row);
+    for (int e = begin + 1; e < end; ++e) dst += value(entry(e)) * term(entry(e).row);
   }
 
   Dense dense_;
-  /// Non-zeros in column-major order; column j's are entries_[column_start_[j]] up to
-  /// entries_[column_start_[j + 1]].
+  /// 1 where the list has no entry, 0 where it has one (all ones: the empty list, which
+  /// covers the zero matrix the constructor assigns first).
+  Dense outside_ = Dense::Ones();
+  /// The listed positions in column-major order; column j's are entries_[column_start_[j]]
+  /// up to entries_[column_start_[j + 1]].
   std::array<Entry, static_cast<std::size_t>(Rows) * Cols> entries_{};
   std::array<std::int16_t, static_cast<std::size_t>(Cols) + 1> column_start_{};
   int count_ = 0;
