@@ -82,11 +82,11 @@ TEST(StageMatrix, AListThatCoversTheNewMatrixIsKeptWithItsNewValues) {
   ASSERT_GT(listed, 2);
   // New values on the same positions, two of them zero.
   Eigen::Matrix<double, 8, 8> second = first;
-  int zeroed = 0;
+  int visited = 0;  // listed entries so far: the first two become zero
   for (int e = 0; e < 64; ++e) {
     if (second(e % 8, e / 8) == 0.0) continue;
-    second(e % 8, e / 8) = zeroed < 2 ? 0.0 : 3.0 * second(e % 8, e / 8) - 1.0;
-    ++zeroed;
+    second(e % 8, e / 8) = visited < 2 ? 0.0 : 3.0 * second(e % 8, e / 8) - 1.0;
+    ++visited;
   }
   m.assign(second);
   EXPECT_EQ(m.non_zeros(), listed) << "the list covers the new matrix: kept";

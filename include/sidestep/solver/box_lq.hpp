@@ -1277,7 +1277,10 @@ class BoxLqSolver {
   std::vector<StateMatrix> q_;       // Q_k, N
   std::vector<InputWeight> r_;       // R_k, N
   std::vector<GainMatrix> s_;        // S_k (nu x nx), N
-  std::vector<InputMatrix> s_transposed_;  // S_k' (nx x nu), N: see the header (Structure)
+  // S_k' (nx x nu), N: see the header (Structure). S_k stays beside it for S_k x, which
+  // evaluate_gradient, step_curvature and cost() take inside sums, where S_k'.transpose()
+  // would be the row-major view that falls back to scalar code.
+  std::vector<InputMatrix> s_transposed_;
   std::vector<Input> proximal_center_;  // N: the proximal term's centres
   double proximal_weight_ = 0.0;        // its weight (0: none)
   std::vector<State> q_linear_;      // q_k, N
