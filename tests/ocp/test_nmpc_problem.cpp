@@ -339,7 +339,8 @@ TEST(NmpcProblem, FusedThrustAttitudeEulerStepMatchesDiscreteModel) {
     const auto x = random_state<ThrustAttitude::State>(rng);
     const ThrustAttitude::Input u(rng() % 9 + 5.0, 0.3 * std::sin(trial), -0.2 * std::cos(trial));
     ThrustAttitude::State next, next_ref;
-    detail::thrust_attitude_euler_step(model.model().params, model.sample_time(), x, u, next, a, b);
+    detail::thrust_attitude_euler_step(model.model().params, model.sample_time(), x, u,
+                                       detail::AttitudeTrig::of(x), next, a, b);
     model.step_with_jacobians(x, u, next_ref, a_ref, b_ref);
     EXPECT_LE((next - next_ref).norm(), 1e-14 * next_ref.norm());
     EXPECT_LE((a - a_ref).norm(), 1e-15 * a_ref.norm());
@@ -361,7 +362,8 @@ TEST(NmpcProblem, FusedThrustAttitudeEulerStepMatchesDiscreteModelWithExternalAc
     const auto x = random_state<ThrustAttitude::State>(rng);
     const ThrustAttitude::Input u(rng() % 9 + 5.0, 0.3 * std::sin(trial), -0.2 * std::cos(trial));
     ThrustAttitude::State next, next_ref;
-    detail::thrust_attitude_euler_step(model.model().params, model.sample_time(), x, u, next, a, b);
+    detail::thrust_attitude_euler_step(model.model().params, model.sample_time(), x, u,
+                                       detail::AttitudeTrig::of(x), next, a, b);
     model.step_with_jacobians(x, u, next_ref, a_ref, b_ref);
     EXPECT_LE((next - next_ref).norm(), 1e-14 * next_ref.norm());
     EXPECT_LE((a - a_ref).norm(), 1e-15 * a_ref.norm());
@@ -776,6 +778,45 @@ TEST(NmpcProblem, RewriteModelIsUndisturbedByCostEvaluationsAtOtherPoints) {
     }
     problem.rewrite_model(z, y, rho, rewritten, curvature);
     EXPECT_TRUE(same_model(fresh, rewritten));
+  }
+}
+
+// The model rollout takes the roll and pitch functions from the trial rollout where the
+// angles are the same (the Gauss-Newton solver's accepted trial) and evaluates them where
+// they are not: after evaluations at other points, at points that share the first stages'
+// angles with z and at z itself, gauss_newton_model at z writes (==) what a problem that
+// saw only z writes, with the same psi and gradient.
+TEST(NmpcProblem, ModelAfterTrialRolloutsIsTheModelOfAFreshProblem) {
+  std::mt19937 rng(74);
+  const auto model = thrust_attitude(Integrator::Euler);
+  auto [problem, x0, z, spheres] = moving_spheres_case(model, rng);
+  auto fresh_problem = problem;  // no evaluation yet
+  const Eigen::VectorXd y = Eigen::VectorXd::Constant(problem.num_constraints(), 0.5);
+  const double rho = 10.0;
+  // The second half of z's attitude references changed: the first stages' angles are z's.
+  Eigen::VectorXd late = z;
+  for (int k = kHorizon / 2; k < kHorizon; ++k) {
+    late.segment<2>(3 * k + 1) = -late.segment<2>(3 * k + 1);
+  }
+  const Eigen::VectorXd other = random_inputs(problem.lower_bounds(), problem.upper_bounds(), rng);
+  RecordedModel<8, 3> expected(kHorizon);
+  Eigen::VectorXd expected_gradient(z.size());
+  const double expected_psi =
+      fresh_problem.gauss_newton_model(z, y, rho, expected_gradient, expected);
+  const Eigen::VectorXd* sequences[][3] = {{&other, &other, &other},  // nothing to reuse
+                                           {&other, &late, &late},    // the first stages
+                                           {&other, &late, &z},       // every stage
+                                           {&z, &other, &z}};         // z's, then overwritten
+  for (const auto& sequence : sequences) {
+    RecordedModel<8, 3> before(kHorizon), written(kHorizon);
+    Eigen::VectorXd gradient(z.size());
+    problem.gauss_newton_model(*sequence[0], y, rho, gradient, before);
+    problem.augmented_cost(*sequence[1], y, rho);
+    problem.augmented_cost(*sequence[2], y, rho);
+    const double psi = problem.gauss_newton_model(z, y, rho, gradient, written);
+    EXPECT_EQ(psi, expected_psi);
+    EXPECT_EQ(gradient, expected_gradient);
+    EXPECT_TRUE(same_model(written, expected));
   }
 }
 

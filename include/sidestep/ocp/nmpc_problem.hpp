@@ -42,6 +42,7 @@
 #include <algorithm>
 #include <cassert>
 #include <cmath>
+#include <limits>
 #include <span>
 #include <stdexcept>
 #include <string>
@@ -59,19 +60,31 @@ namespace sidestep {
 
 namespace detail {
 
-/// One explicit-Euler step of the thrust-attitude model with its Jacobians, evaluating the
-/// trigonometric functions once (DiscreteModel evaluates them twice, in derivative() and
-/// derivative_jacobians()). Same equations as ThrustAttitude; the tests hold the two equal.
-/// Writes only the entries of A = I + ts df/dx and B = ts df/du that depend on the state:
-/// the constant ones are set once by init_thrust_attitude_euler_jacobians().
-inline void thrust_attitude_euler_step(const ThrustAttitudeParams& prm, double ts,
+/// The trigonometric functions of a thrust-attitude state's roll phi and pitch theta, with
+/// the angles they belong to: the NMPC problem evaluates them once per stage state and
+/// reuses them where the same angles come back (see NmpcProblem::step_with_jacobians).
+struct AttitudeTrig {
+  double phi = std::numeric_limits<double>::quiet_NaN();  // NaN: equal to no angle
+  double theta = std::numeric_limits<double>::quiet_NaN();
+  double cphi = 0.0, sphi = 0.0, cth = 0.0, sth = 0.0;
+
+  static AttitudeTrig of(const ThrustAttitude::State& x) {
+    const double phi = x(6), theta = x(7);
+    return {phi, theta, std::cos(phi), std::sin(phi), std::cos(theta), std::sin(theta)};
+  }
+  /// Whether these are x's (bitwise the same angles; never after a NaN angle).
+  bool belongs_to(const ThrustAttitude::State& x) const { return phi == x(6) && theta == x(7); }
+};
+
+/// One explicit-Euler step of the thrust-attitude model, x -> next, with the trigonometric
+/// functions of x given (trig = AttitudeTrig::of(x)). Same equations and the same operations
+/// as ThrustAttitude::derivative and DiscreteModel::step; the tests hold the two equal.
+inline void thrust_attitude_euler_next(const ThrustAttitudeParams& prm, double ts,
                                        const ThrustAttitude::State& x,
-                                       const ThrustAttitude::Input& u, ThrustAttitude::State& next,
-                                       ThrustAttitude::StateMatrix& a,
-                                       ThrustAttitude::InputMatrix& b) {
+                                       const ThrustAttitude::Input& u, const AttitudeTrig& trig,
+                                       ThrustAttitude::State& next) {
   const double phi = x(6), theta = x(7), thrust = u(0);
-  const double cphi = std::cos(phi), sphi = std::sin(phi);
-  const double cth = std::cos(theta), sth = std::sin(theta);
+  const double cphi = trig.cphi, sphi = trig.sphi, cth = trig.cth, sth = trig.sth;
   next.head<3>() = x.head<3>() + ts * x.segment<3>(3);
   const Eigen::Vector3d& d = prm.external_acceleration;
   next(3) = x(3) + ts * (cphi * sth * thrust - prm.drag_x * x(3) + d(0));
@@ -79,6 +92,21 @@ inline void thrust_attitude_euler_step(const ThrustAttitudeParams& prm, double t
   next(5) = x(5) + ts * (cphi * cth * thrust - prm.drag_z * x(5) - prm.gravity + d(2));
   next(6) = phi + ts * (prm.gain_roll * u(1) - phi) / prm.tau_roll;
   next(7) = theta + ts * (prm.gain_pitch * u(2) - theta) / prm.tau_pitch;
+}
+
+/// thrust_attitude_euler_next with the Jacobians, the trigonometric functions evaluated once
+/// for both (DiscreteModel evaluates them twice, in derivative() and derivative_jacobians()).
+/// Writes only the entries of A = I + ts df/dx and B = ts df/du that depend on the state:
+/// the constant ones are set once by init_thrust_attitude_euler_jacobians().
+inline void thrust_attitude_euler_step(const ThrustAttitudeParams& prm, double ts,
+                                       const ThrustAttitude::State& x,
+                                       const ThrustAttitude::Input& u, const AttitudeTrig& trig,
+                                       ThrustAttitude::State& next,
+                                       ThrustAttitude::StateMatrix& a,
+                                       ThrustAttitude::InputMatrix& b) {
+  thrust_attitude_euler_next(prm, ts, x, u, trig, next);
+  const double thrust = u(0);
+  const double cphi = trig.cphi, sphi = trig.sphi, cth = trig.cth, sth = trig.sth;
   a(3, 6) = -ts * sphi * sth * thrust;
   a(3, 7) = ts * cphi * cth * thrust;
   a(4, 6) = -ts * cphi * thrust;
@@ -179,6 +207,8 @@ class NmpcProblem {
     costates_.assign(horizon + 1, State::Zero());
     state_jacobians_.assign(horizon, StateMatrix::Identity());
     input_jacobians_.assign(horizon, InputMatrix::Zero());
+    attitude_trig_.assign(horizon, detail::AttitudeTrig{});
+    trial_trig_.assign(horizon, detail::AttitudeTrig{});
     keep_out_radius_sq_.assign(max_spheres, 0.0);
     stage_centers_.assign(static_cast<std::size_t>(horizon) * max_spheres,
                           Eigen::Vector3d::Zero());
@@ -472,7 +502,7 @@ class NmpcProblem {
     for (int k = 0; k < horizon_; ++k) {
       const Input u = input(z, k);
       f += state_cost(x[k], k, weights_.position, weights_.velocity) + input_cost(u);
-      x[k + 1] = model_.step(x[k], u);
+      plain_step(k, u);
     }
     last_rollout_plain_ = true;
     return f + terminal_cost(x[horizon_]);
@@ -502,11 +532,45 @@ class NmpcProblem {
     return f + terminal_cost(states_[horizon_]);
   }
 
+  /// x's trigonometric functions: one of the two stored for stage k if it belongs to x (x_0 at
+  /// every rollout, the accepted trial's states at the Jacobian rollout that follows it, the
+  /// stages a trial did not change), else evaluated.
+  static detail::AttitudeTrig reused_trig(const ThrustAttitude::State& x,
+                                          const detail::AttitudeTrig& first,
+                                          const detail::AttitudeTrig& second) {
+    if (first.belongs_to(x)) return first;
+    if (second.belongs_to(x)) return second;
+    return detail::AttitudeTrig::of(x);
+  }
+
+  /// trial_states_[k + 1] from trial_states_[k] (rollout()), keeping the thrust-attitude
+  /// Euler model's trigonometric functions for step_with_jacobians.
+  void plain_step(int k, const Input& u) const {
+    if constexpr (std::is_same_v<Model, ThrustAttitude>) {
+      if (model_.integrator() == Integrator::Euler) {
+        const State& x = trial_states_[k];
+        detail::AttitudeTrig& trig = trial_trig_[k];
+        trig = reused_trig(x, trig, attitude_trig_[k]);
+        detail::thrust_attitude_euler_next(model_.model().params, model_.sample_time(), x, u,
+                                           trig, trial_states_[k + 1]);
+        return;
+      }
+    }
+    trial_states_[k + 1] = model_.step(trial_states_[k], u);
+  }
+
   void step_with_jacobians(int k, const Input& u) const {
     if constexpr (std::is_same_v<Model, ThrustAttitude>) {
       if (model_.integrator() == Integrator::Euler) {
-        detail::thrust_attitude_euler_step(model_.model().params, model_.sample_time(),
-                                           states_[k], u, states_[k + 1], state_jacobians_[k],
+        // The trial rollout evaluated these angles already when the Gauss-Newton solver's
+        // accepted trial comes back here (the same inputs from the same x_0: bitwise the same
+        // states, plain_step and this step sharing thrust_attitude_euler_next); evaluating
+        // them again was 2 % of the NMPC's instructions.
+        const State& x = states_[k];
+        detail::AttitudeTrig& trig = attitude_trig_[k];
+        trig = reused_trig(x, trig, trial_trig_[k]);
+        detail::thrust_attitude_euler_step(model_.model().params, model_.sample_time(), x, u,
+                                           trig, states_[k + 1], state_jacobians_[k],
                                            input_jacobians_[k]);
         return;
       }
@@ -529,11 +593,12 @@ class NmpcProblem {
                               InputWeight& r) const {
     if constexpr (std::is_same_v<Model, ThrustAttitude>) {
       if (model_.integrator() != Integrator::Euler || k == 0) return;
-      const State& x = states_[k];
       const Eigen::Vector3d lv = costates_[k + 1].template segment<3>(3);
       const double ts = model_.sample_time();
-      const double cphi = std::cos(x(6)), sphi = std::sin(x(6));
-      const double cth = std::cos(x(7)), sth = std::sin(x(7));
+      // The trigonometric functions of x_k from the rollout that stored x_k (step_with_jacobians;
+      // evaluating them again here was ~2 % of the NMPC's instructions).
+      const detail::AttitudeTrig& trig = attitude_trig_[k];
+      const double cphi = trig.cphi, sphi = trig.sphi, cth = trig.cth, sth = trig.sth;
       const double thrust = u(0);
       Eigen::Matrix3d m;  // in (phi, theta, T)
       m(0, 0) = ts * thrust * (-cphi * sth * lv(0) + sphi * lv(1) - cphi * cth * lv(2));
@@ -671,6 +736,10 @@ class NmpcProblem {
   mutable bool last_rollout_plain_ = false;        // the last evaluation was one without Jacobians
   mutable std::vector<StateMatrix> state_jacobians_;  // N: A_k (nx x nx)
   mutable std::vector<InputMatrix> input_jacobians_;  // N: B_k (nx x nu)
+  // N: the roll and pitch functions of x_k (attitude_trig_, the Jacobians' states) and of
+  // the trial states (trial_trig_); thrust-attitude Euler only (step_with_jacobians, rollout)
+  mutable std::vector<detail::AttitudeTrig> attitude_trig_;
+  mutable std::vector<detail::AttitudeTrig> trial_trig_;
   mutable std::vector<State> costates_;            // N + 1: lambda_k = dpsi/dx_k (index 0 unused), by the adjoint sweep
   mutable std::vector<State> state_gradients_;     // N + 1: dpsi/dx_k excluding the dynamics (index 0 unused)
 };
