@@ -33,6 +33,7 @@ struct RandomSummary {
   double worst_difference = 0.0;  // between the two starts' results (Interior only)
   int lower_only_on_bound = 0;    // lower-only components (u_max = +inf) ending on u_min
   int without_interior_iterations = 0;  // Interior only: solves whose interior phase did not run
+  int decrease_checked = 0;  // warm starts whose decrease was checked and is not negligible
 };
 
 // Which one-sided bounds the instances have: random_instance's upper-only ones (Upper); each
@@ -62,8 +63,22 @@ void check_random_instances(unsigned seed, int count, RandomSummary& summary,
       }
     }
     BoxLqSolver<NX, NU> solver(in.problem);
+    auto first_inputs = solver.inputs();  // the start, which solve() projects onto the box
+    for (auto& u : first_inputs) u = u.cwiseMax(in.problem.u_min).cwiseMin(in.problem.u_max);
     const BoxLqStats stats = solver.solve(in.x0, in.linear, start);
+    if (start == BoxLqStart::WarmStart && !solver.input_weight_regularised()) {
+      // The decrease summed over the steps is the objective's, f(start) - f(result), here
+      // evaluated independently (objective() simulates the states), up to the rounding of
+      // that difference.
+      const double f_start = objective(in, first_inputs);
+      const double f_end = objective(in, solver.inputs());
+      EXPECT_NEAR(stats.decrease, f_start - f_end,
+                  1e-9 * (1.0 + std::abs(f_start) + std::abs(f_end)))
+          << "trial " << trial;
+      if (f_start - f_end > 1e-6 * (1.0 + std::abs(f_start))) ++summary.decrease_checked;
+    }
     if (start == BoxLqStart::Interior) {
+      EXPECT_TRUE(std::isnan(stats.decrease)) << "the interior phase is not tracked";
       // The same minimiser as from the default start (the problem is strictly convex: R is
       // regularised), to the KKT tolerance's effect on u.
       BoxLqSolver<NX, NU> reference(in.problem);
@@ -113,8 +128,11 @@ TEST(BoxLq, RandomInstancesSatisfyKktConditionsWithinOneEMinusEight) {
   EXPECT_GE(summary.with_free_components, summary.instances * 8 / 10);
   // ... and open-loop unstable systems (spectral radius up to 1.1).
   EXPECT_GE(summary.unstable, summary.instances / 10);
+  // BoxLqStats::decrease was checked against the objective on most of them.
+  EXPECT_GE(summary.decrease_checked, summary.instances / 2);
   RecordProperty("worst_kkt", scientific(summary.worst_kkt));
   RecordProperty("max_iterations", summary.max_iterations);
+  RecordProperty("decrease_checked", summary.decrease_checked);
 }
 
 struct UpdateSummary {

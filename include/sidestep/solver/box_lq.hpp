@@ -161,6 +161,11 @@ struct BoxLqStats {
   int interior_iterations = 0;  ///< with BoxLqStart::Interior (their factorisations count above)
   double kkt_residual = std::numeric_limits<double>::infinity();  ///< as in BoxLqParams
   double cost = std::numeric_limits<double>::quiet_NaN();         ///< objective at the result
+  /// The objective at the start (the warm start projected onto the box) minus at the
+  /// result, summed over the steps from each step's own change, so without the
+  /// cancellation of a difference of two objective values; NaN after BoxLqStart::Interior
+  /// (its phase is not tracked) or when the solve ended NotFinite or Infeasible.
+  double decrease = std::numeric_limits<double>::quiet_NaN();
 };
 
 /// Solver for one problem size. NX states, NU inputs (NU <= 32).
@@ -322,6 +327,9 @@ class BoxLqSolver {
     // refinement step is allowed; a residual it cannot halve is the rounding floor.
     bool exact = false;
     double residual_after_exact = std::numeric_limits<double>::infinity();
+    // The objective's change so far (decrease: see BoxLqStats), not tracked through the
+    // interior phase.
+    double change = start == BoxLqStart::Interior ? std::numeric_limits<double>::quiet_NaN() : 0.0;
     for (int iteration = 0;; ++iteration) {
       stats.iterations = iteration;
       stats.kkt_residual = kkt_residual();
@@ -351,6 +359,7 @@ class BoxLqSolver {
         stats.status = SolverStatus::NotFinite;
         return stats;
       }
+      change += step_change_;
       evaluate_gradient();
       // A face minimiser whose held components all have right-signed multipliers is the
       // optimum. Otherwise the working set follows the step taken: after a full Newton
@@ -361,6 +370,7 @@ class BoxLqSolver {
       if (step != Step::ToBound) set_working_set(Hold::ByGradient);
     }
     stats.cost = cost();
+    stats.decrease = -change;
     return stats;
   }
 
@@ -707,8 +717,11 @@ class BoxLqSolver {
   // trial_inputs_ = P(u + alpha step_), with the components that alpha takes onto a bound
   // put exactly there. Returns the change of f, g's + 1/2 s'Hs for s = trial - u, computed
   // by simulating the step's own state response, which has no cancellation, unlike
-  // f(u + s) - f(u).
-  double trial_change(double alpha) {
+  // f(u + s) - f(u). With on_face (alpha no larger than the step to the first bound, so
+  // that s = alpha d on the face up to the bounds it meets), s'Hs is -alpha g's: d is the
+  // face's Newton step, H_FF d_F = -g_F, and s is zero off F. That saves the simulation
+  // (5.3 % of the NMPC's instructions went to these simulations; this one was a third).
+  double trial_change(double alpha, bool on_face = false) {
     const std::size_t n = inputs_.size();
     double slope = 0.0;  // g's
     for (std::size_t k = 0; k < n; ++k) {
@@ -720,6 +733,7 @@ class BoxLqSolver {
       }
       slope += gradient_[k].dot(trial_inputs_[k] - u);
     }
+    if (on_face) return slope * (1.0 - 0.5 * alpha);
     const double curvature =
         step_curvature(n, [&](std::size_t k) -> Input { return trial_inputs_[k] - inputs_[k]; });
     return slope + 0.5 * curvature;
@@ -757,8 +771,13 @@ class BoxLqSolver {
       if (alpha > 0.0 || !hold_blocking(0.0)) break;
     }
     if (alpha >= 1.0) {
-      // The face minimiser is inside the box: no projection, f drops by 1/2 s'Hs.
-      for (std::size_t k = 0; k < inputs_.size(); ++k) inputs_[k] = project(inputs_[k] + step_[k]);
+      // The face minimiser is inside the box: no projection, f drops by 1/2 s'Hs = -1/2 g's.
+      double slope = 0.0;  // g's
+      for (std::size_t k = 0; k < inputs_.size(); ++k) {
+        slope += gradient_[k].dot(step_[k]);
+        inputs_[k] = project(inputs_[k] + step_[k]);
+      }
+      step_change_ = 0.5 * slope;
       rollout(x0);
       return Step::FullNewton;
     }
@@ -774,13 +793,15 @@ class BoxLqSolver {
       projected_inputs_.swap(trial_inputs_);
     }
     // (b), and the choice: (a) only if it decreases f more.
-    const double change_to_bound = trial_change(alpha);
+    const double change_to_bound = trial_change(alpha, /*on_face=*/true);
     if (!std::isfinite(change_to_bound)) return Step::NotFinite;
     if (change_projected < change_to_bound) {
+      step_change_ = change_projected;
       inputs_.swap(projected_inputs_);
       rollout(x0);
       return Step::Projected;
     }
+    step_change_ = change_to_bound;
     hold_blocking(alpha);
     inputs_.swap(trial_inputs_);
     rollout(x0);
@@ -863,11 +884,15 @@ class BoxLqSolver {
         factor_valid_from_ = k;
         continue;
       }
-      const StateMatrix cached_cost_to_go = cost_to_go_[stage];  // P_k before (if cached)
+      // Below valid_from no stage has a P_k before to take the change from: factorised as
+      // without updates (copying P_k for nothing there cost 1 % of the NMPC's instructions,
+      // a memcpy call per stage).
+      if (!cached) return factorise_from(k);
+      const StateMatrix cached_cost_to_go = cost_to_go_[stage];  // P_k before
       if (!factorise_and_cache(k)) return false;
-      have_terms = cached && split_change(cost_to_go_[stage] - cached_cost_to_go,
-                                          std::max(cost_to_go_[stage].cwiseAbs().maxCoeff(),
-                                                   cached_cost_to_go.cwiseAbs().maxCoeff()));
+      have_terms = split_change(cost_to_go_[stage] - cached_cost_to_go,
+                                std::max(cost_to_go_[stage].cwiseAbs().maxCoeff(),
+                                         cached_cost_to_go.cwiseAbs().maxCoeff()));
     }
     return true;
   }
@@ -1250,18 +1275,25 @@ class BoxLqSolver {
     return true;
   }
 
+  // The objective at (inputs_, states_) from evaluate_gradient()'s stage terms at the same
+  // iterate (solve() calls it only there): with t_x = Q x + S'u + q and t_u = R u + S x + r +
+  // w (u - c), a stage's 1/2 x'Qx + u'Sx + q'x + 1/2 u'Ru + r'u is 1/2 x'(t_x + q) +
+  // 1/2 u'(t_u - w (u - c) + r), and the terminal's 1/2 x'(t_N + q_N). Dot products instead
+  // of the quadratic forms, which cost 1.4 % of the NMPC's instructions (callgrind, seed's
+  // dynamic replay at N = 20), the same objective up to rounding.
   double cost() const {
     const std::size_t n = inputs_.size();
     double total = 0.0;
     for (std::size_t k = 0; k < n; ++k) {
       const State& x = states_[k];
       const Input& u = inputs_[k];
-      total += 0.5 * quadratic_form(q_[k], x) + u.dot(s_[k].lazyProduct(x)) + q_linear_[k].dot(x) +
-               0.5 * u.dot(r_[k] * u) + r_linear_[k].dot(u) +
-               0.5 * proximal_weight_ * (u - proximal_center_[k]).squaredNorm();
+      const Input offset = u - proximal_center_[k];
+      total += x.dot(state_stage_term_[k] + q_linear_[k]) +
+               u.dot(input_stage_term_[k] - proximal_weight_ * offset + r_linear_[k]) +
+               proximal_weight_ * offset.squaredNorm();
     }
     const State& x_n = states_[n];
-    return total + 0.5 * quadratic_form(problem_.q_terminal, x_n) + q_terminal_linear_.dot(x_n);
+    return 0.5 * (total + x_n.dot(terminal_stage_term_ + q_terminal_linear_));
   }
 
   Problem problem_;
@@ -1311,6 +1343,7 @@ class BoxLqSolver {
   std::vector<InputMatrix> gain_transposed_;  // K_k' on the free set, nx x nu, N (header: why K')
   std::vector<Mask> factor_mask_;             // N
   int factor_valid_from_ = 0;
+  double step_change_ = 0.0;      // the objective's change by take_step's last step
   int stage_factorisations_ = 0;  // in this solve (BoxLqStats::factorisations)
   int stage_updates_ = 0;         // in this solve (BoxLqStats::factor_updates)
   // The change of the cost-to-go below the stage factorise() is at, as rank-one terms

@@ -283,7 +283,9 @@ class GaussNewtonSolver {
         continue;
       }
       // Predicted decrease of the damped model, m(u-bar) - m(u*) = -(g'd + 1/2 d'Hd), from
-      // the step itself (a difference of model values would cancel near the solution).
+      // the steps themselves (a difference of model values would cancel near the solution):
+      // the QP's decrease, summed over its steps (BoxLqStats::decrease), or, after an
+      // interior start, from d'Hd (one more simulation of the step).
       double slope = 0.0;  // g'd
       for (int k = 0; k < horizon(); ++k) {
         const auto stage = static_cast<std::size_t>(k);
@@ -291,7 +293,9 @@ class GaussNewtonSolver {
         slope += gradient_.template segment<NU>(NU * k).dot(steps_[stage]);
         trial_.template segment<NU>(NU * k) = qp_.inputs()[stage];  // z + d, in the box
       }
-      const double predicted = -(slope + 0.5 * qp_.curvature(steps_));
+      const double predicted = std::isfinite(qp_stats.decrease)
+                                   ? qp_stats.decrease
+                                   : -(slope + 0.5 * qp_.curvature(steps_));
       // The rounding error of psi (see the ratio test below).
       const double rounding = 1e3 * std::numeric_limits<double>::epsilon() * std::abs(psi);
       if (!(slope < 0.0) || !(predicted > 0.0)) {
