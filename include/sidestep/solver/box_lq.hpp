@@ -719,8 +719,9 @@ class BoxLqSolver {
   // by simulating the step's own state response, which has no cancellation, unlike
   // f(u + s) - f(u). With on_face (alpha no larger than the step to the first bound, so
   // that s = alpha d on the face up to the bounds it meets), s'Hs is -alpha g's: d is the
-  // face's Newton step, H_FF d_F = -g_F, and s is zero off F. That saves the simulation
-  // (5.3 % of the NMPC's instructions went to these simulations; this one was a third).
+  // face's Newton step, H_FF d_F = -g_F, and s is zero off F. That saves the simulation:
+  // the arc's and the step to the bound's were 7.3 % of the NMPC's instructions, the
+  // latter's 2.1 % (callgrind, the seed's dynamic replay at N = 20).
   double trial_change(double alpha, bool on_face = false) {
     const std::size_t n = inputs_.size();
     double slope = 0.0;  // g's
@@ -876,11 +877,12 @@ class BoxLqSolver {
       const auto stage = static_cast<std::size_t>(k);
       const bool cached = k >= valid_from;
       if (cached && have_terms && free_mask_[stage] == factor_mask_[stage]) {
-        ++stage_updates_;
         if (!update_stage(stage)) {
-          // A pivot too small: the stage's factors are part-updated, re-factorise from here.
+          // A pivot too small: the stage's factors are part-updated, re-factorise from here
+          // (counted as factorisations, not as an update).
           return factorise_from(k);
         }
+        ++stage_updates_;
         factor_valid_from_ = k;
         continue;
       }
