@@ -352,14 +352,15 @@ class BoxLqSolver {
         stats.status = SolverStatus::MaxIterations;
         break;
       }
-      const Step step = take_step(x0);
+      double step_change = 0.0;
+      const Step step = take_step(x0, step_change);
       stats.factorisations = stage_factorisations_;
       stats.factor_updates = stage_updates_;
       if (step == Step::NotFinite) {
         stats.status = SolverStatus::NotFinite;
         return stats;
       }
-      change += step_change_;
+      change += step_change;
       evaluate_gradient();
       // A face minimiser whose held components all have right-signed multipliers is the
       // optimum. Otherwise the working set follows the step taken: after a full Newton
@@ -762,8 +763,9 @@ class BoxLqSolver {
   // the box, else the better of the projected Newton point (a) and the step to the first
   // bound (b). A Newton step that leaves the box at once (alpha = 0: a free component on
   // its bound with the step pointing out) only grows the working set and is redone; that
-  // happens at most once per component.
-  Step take_step(const State& x0) {
+  // happens at most once per component. `change` returns f's change by the step taken
+  // (unset after NotFinite).
+  Step take_step(const State& x0, double& change) {
     double alpha = 0.0;
     for (;;) {
       if (!factorise()) return Step::NotFinite;
@@ -778,7 +780,7 @@ class BoxLqSolver {
         slope += gradient_[k].dot(step_[k]);
         inputs_[k] = project(inputs_[k] + step_[k]);
       }
-      step_change_ = 0.5 * slope;
+      change = 0.5 * slope;
       rollout(x0);
       return Step::FullNewton;
     }
@@ -797,12 +799,12 @@ class BoxLqSolver {
     const double change_to_bound = trial_change(alpha, /*on_face=*/true);
     if (!std::isfinite(change_to_bound)) return Step::NotFinite;
     if (change_projected < change_to_bound) {
-      step_change_ = change_projected;
+      change = change_projected;
       inputs_.swap(projected_inputs_);
       rollout(x0);
       return Step::Projected;
     }
-    step_change_ = change_to_bound;
+    change = change_to_bound;
     hold_blocking(alpha);
     inputs_.swap(trial_inputs_);
     rollout(x0);
@@ -1345,7 +1347,6 @@ class BoxLqSolver {
   std::vector<InputMatrix> gain_transposed_;  // K_k' on the free set, nx x nu, N (header: why K')
   std::vector<Mask> factor_mask_;             // N
   int factor_valid_from_ = 0;
-  double step_change_ = 0.0;      // the objective's change by take_step's last step
   int stage_factorisations_ = 0;  // in this solve (BoxLqStats::factorisations)
   int stage_updates_ = 0;         // in this solve (BoxLqStats::factor_updates)
   // The change of the cost-to-go below the stage factorise() is at, as rank-one terms
