@@ -36,7 +36,9 @@
 // that their constraints are active, the rest off to the sides), "static-obstacle N=20
 // 1 sphere", the seed's scenario exactly but for the horizon (also the seed's own N = 14),
 // the seed's dynamic-obstacle scenario at N = 20 and 40, 16 spheres at N = 40 without the
-// interior QP start (GaussNewtonParams::interior_start_horizon), and BM_InteriorStart: the
+// interior QP start (GaussNewtonParams::interior_start_horizon), the static N = 20 states
+// with an input weight of 0.01 instead of the seed's 0 (what the steps after arrival cost
+// with it), and BM_InteriorStart: the
 // static and dynamic seed cases at N in {20, 26, 30, 34, 40} with the interior QP start
 // always (interior:1) and never (interior:0), the figures behind its threshold.
 //
@@ -163,15 +165,19 @@ double percentile(std::vector<double> values, double q) {  // nearest rank, as s
 }
 
 // interior_start_horizon: GaussNewtonParams's (INT_MAX: never the interior QP start).
+// input_weight: the replay's weight on (u - u_ref) when >= 0 (the recording keeps the
+// scenario's); < 0, the scenario's.
 void replay(benchmark::State& state, int horizon, int num_spheres,
             sidestep::InnerMethod method = sidestep::InnerMethod::GaussNewton,
             const char* scenario = "static-obstacle",
-            int interior_start_horizon = sidestep::GaussNewtonParams{}.interior_start_horizon) {
+            int interior_start_horizon = sidestep::GaussNewtonParams{}.interior_start_horizon,
+            double input_weight = -1.0) {
   const Recording& rec = recording(scenario, horizon, num_spheres);
   const Scenario& s = rec.scenario;
   NmpcParams params = sidestep::nmpc_params(s);
   params.method = method;
   params.alm.gauss_newton.interior_start_horizon = interior_start_horizon;
+  if (input_weight >= 0.0) params.weights.input = input_weight;
   Nmpc<ThrustAttitude> controller(ThrustAttitude{}, params);
   const std::span<const Sphere> spheres(s.obstacles);
 
@@ -286,6 +292,22 @@ BENCHMARK_CAPTURE(replay, 16 spheres N=40 no interior start, 40, 16,
                   sidestep::InnerMethod::GaussNewton, "static-obstacle", kNever)
     ->UseManualTime()
     ->Iterations(3)
+    ->Unit(benchmark::kMillisecond);
+
+// The seed's recorded states with an input weight of 0.01 instead of its 0 (a different
+// problem, not a setting to compare with the peers): the cost of the steps after arrival is
+// the zero weight's. With it each of them is a bang-bang correction whose switching times
+// move with every new state, and whose nearly free late inputs (with Euler, u_{N-1} and the
+// angle setpoints of u_{N-2} reach no weighted state) make Newton's model indefinite and
+// its last iterations linear; with 0.01 they cost what the flight's steps cost. Measured
+// (this row against the N = 20 1-sphere one, e2502bd, 2026-12-22 16:51 UTC, one run, the
+// VM shared with a build): after-arrival median 186 -> 47 us, median 149 -> 48 us, QPs per
+// step 5.52 -> 3.72, both converged on every step.
+BENCHMARK_CAPTURE(replay, static-obstacle N=20 1 sphere input weight 0.01, 20, 1,
+                  sidestep::InnerMethod::GaussNewton, "static-obstacle",
+                  sidestep::GaussNewtonParams{}.interior_start_horizon, 0.01)
+    ->UseManualTime()
+    ->Iterations(5)
     ->Unit(benchmark::kMillisecond);
 
 // Args: {N, dynamic (0: static-obstacle, 1: dynamic-obstacle), interior (1: the interior QP
