@@ -8,6 +8,7 @@
 
 #include <Eigen/Core>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <random>
 #include <string>
@@ -328,10 +329,11 @@ TEST(NmpcProblem, AugmentedCostEqualsCostWithoutConstraints) {
   EXPECT_EQ(problem.augmented_cost_gradient(z, no_multipliers, 7.0, gradient), f);
 }
 
-/// The fused thrust-attitude Euler step (one sin/cos per stage) equals DiscreteModel's.
-TEST(NmpcProblem, FusedThrustAttitudeEulerStepMatchesDiscreteModel) {
-  std::mt19937 rng(41);
-  const auto model = thrust_attitude(Integrator::Euler);
+/// The fused thrust-attitude Euler step (one sin/cos per stage) against DiscreteModel's
+/// step_with_jacobians, over 20 random states and inputs.
+void expect_fused_euler_step_matches(const DiscreteModel<ThrustAttitude>& model,
+                                     std::uint32_t seed) {
+  std::mt19937 rng(seed);
   ThrustAttitude::StateMatrix a, a_ref;
   ThrustAttitude::InputMatrix b, b_ref;
   detail::init_thrust_attitude_euler_jacobians(model.model().params, model.sample_time(), a, b);
@@ -342,33 +344,22 @@ TEST(NmpcProblem, FusedThrustAttitudeEulerStepMatchesDiscreteModel) {
     detail::thrust_attitude_euler_step(model.model().params, model.sample_time(), x, u,
                                        detail::AttitudeTrig::of(x), next, a, b);
     model.step_with_jacobians(x, u, next_ref, a_ref, b_ref);
-    EXPECT_LE((next - next_ref).norm(), 1e-14 * next_ref.norm());
-    EXPECT_LE((a - a_ref).norm(), 1e-15 * a_ref.norm());
-    EXPECT_LE((b - b_ref).norm(), 1e-15 * (1.0 + b_ref.norm()));
+    EXPECT_LE((next - next_ref).norm(), 1e-14 * next_ref.norm()) << "trial " << trial;
+    EXPECT_LE((a - a_ref).norm(), 1e-15 * a_ref.norm()) << "trial " << trial;
+    EXPECT_LE((b - b_ref).norm(), 1e-15 * (1.0 + b_ref.norm())) << "trial " << trial;
   }
 }
 
-/// The fused step equals DiscreteModel's with an external acceleration (the wind estimate)
-/// in the model too.
+TEST(NmpcProblem, FusedThrustAttitudeEulerStepMatchesDiscreteModel) {
+  expect_fused_euler_step_matches(thrust_attitude(Integrator::Euler), 41);
+}
+
+/// The same with an external acceleration (the wind estimate) in the model.
 TEST(NmpcProblem, FusedThrustAttitudeEulerStepMatchesDiscreteModelWithExternalAcceleration) {
-  std::mt19937 rng(43);
   ThrustAttitude continuous;
   continuous.params.external_acceleration = Eigen::Vector3d(0.7, -0.4, 0.25);
-  const DiscreteModel<ThrustAttitude> model(continuous, Integrator::Euler, 0.05);
-  ThrustAttitude::StateMatrix a, a_ref;
-  ThrustAttitude::InputMatrix b, b_ref;
-  detail::init_thrust_attitude_euler_jacobians(model.model().params, model.sample_time(), a, b);
-  for (int trial = 0; trial < 20; ++trial) {
-    const auto x = random_state<ThrustAttitude::State>(rng);
-    const ThrustAttitude::Input u(rng() % 9 + 5.0, 0.3 * std::sin(trial), -0.2 * std::cos(trial));
-    ThrustAttitude::State next, next_ref;
-    detail::thrust_attitude_euler_step(model.model().params, model.sample_time(), x, u,
-                                       detail::AttitudeTrig::of(x), next, a, b);
-    model.step_with_jacobians(x, u, next_ref, a_ref, b_ref);
-    EXPECT_LE((next - next_ref).norm(), 1e-14 * next_ref.norm());
-    EXPECT_LE((a - a_ref).norm(), 1e-15 * a_ref.norm());
-    EXPECT_LE((b - b_ref).norm(), 1e-15 * (1.0 + b_ref.norm()));
-  }
+  expect_fused_euler_step_matches(DiscreteModel<ThrustAttitude>(continuous, Integrator::Euler, 0.05),
+                                  43);
 }
 
 /// The diagonal d^2 f / d u_0i^2 of the Gauss-Newton Hessian at hover, by central finite
