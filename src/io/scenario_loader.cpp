@@ -731,6 +731,11 @@ void read_name(const Map& top, Scenario& s) {
     value->error("must match [A-Za-z0-9_-]+ (it names the output folder), got " + quoted(*name));
     return;
   }
+  if (name->size() > kMaxNameLength) {
+    value->error("is " + std::to_string(name->size()) + " characters long; at most " +
+                 std::to_string(kMaxNameLength) + " (it names the output folder)");
+    return;
+  }
   s.name = *name;
 }
 
@@ -938,7 +943,9 @@ void read_estimator(const Map& top, Scenario& s) {
   const auto estimator = top.map("estimator", {"type", "process_noise", "initial_std", "gnss"});
   if (!estimator) return;
   EstimatorConfig& config = s.estimator;
-  estimator->choice("type", config.type, kEstimators);
+  // Required in the block: without it the filter would be off (the default) and the block's
+  // other settings unused, without a word.
+  estimator->choice("type", config.type, kEstimators, Need::Required);
   estimator->number("process_noise", config.process_noise, kNonNegative);
   if (const auto initial_std = estimator->map("initial_std", {"position", "velocity", "attitude"})) {
     initial_std->number("position", config.initial_std_position, kPositive);
@@ -1096,6 +1103,12 @@ Scenario parse_scenario(const std::string& yaml_text, const std::string& file) {
 std::vector<ScenarioIssue> scenario_warnings(const Scenario& scenario) {
   std::vector<ScenarioIssue> warnings;
   const std::string file = scenario.source_file.empty() ? "<string>" : scenario.source_file;
+  if (scenario.controller.type == ControllerKind::LinearMpc && !scenario.obstacles.empty()) {
+    warnings.push_back({file, 0, "controller.type",
+                        "linear_mpc plans as if there were no obstacles (SPEC: it is the controller for the "
+                        "obstacle-free case); the " + std::to_string(scenario.obstacles.size()) +
+                            " sphere(s) are only logged and scored: use nmpc to keep out of them"});
+  }
   for (std::size_t j = 0; j < scenario.obstacles.size(); ++j) {
     const Sphere& sphere = scenario.obstacles[j];
     const double distance = (scenario.target_position - sphere.center).norm();

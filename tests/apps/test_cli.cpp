@@ -531,23 +531,36 @@ TEST_F(Cli, TargetInsideASafetyShellIsAWarningAndTheRunStillFlies) {
                                ": target.position: inside the safety shell of obstacles[0] at t = 0 (1 m from its "
                                "centre; radius + safety_margin = 1.2 m)";
   EXPECT_NE(validated.err.find(expected), std::string::npos) << validated.err;
+  // linear_mpc with obstacles: it ignores them, and says so.
+  const std::string ignored = "warning: " + scenario.string() +
+                              ": controller.type: linear_mpc plans as if there were no obstacles";
+  EXPECT_NE(validated.err.find(ignored), std::string::npos) << validated.err;
 
   const fs::path out = dir_ / "runs";
   const Outcome ran = run("run " + scenario.string() + " --quiet --no-report --out " + out.string());
   EXPECT_EQ(ran.exit_code, 0) << ran.err;
   EXPECT_NE(ran.err.find(expected), std::string::npos) << ran.err;
   const nlohmann::json summary = nlohmann::json::parse(read_text(out / "linear-short" / "summary.json"));
-  ASSERT_EQ(summary["warnings"].size(), 1u) << summary.dump();
-  EXPECT_EQ(summary["warnings"][0].get<std::string>().rfind("target.position: inside the safety shell of obstacles[0]", 0),
+  ASSERT_EQ(summary["warnings"].size(), 2u) << summary.dump();
+  EXPECT_EQ(summary["warnings"][0].get<std::string>().rfind("controller.type: linear_mpc plans as if", 0), 0u);
+  EXPECT_EQ(summary["warnings"][1].get<std::string>().rfind("target.position: inside the safety shell of obstacles[0]", 0),
             0u);
   EXPECT_EQ(summary["steps"].get<int>(), 10);
 
-  // Outside the shell (1.2 m): no warning, an empty list.
+  // Outside the shell (1.2 m): no shell warning, only linear_mpc's.
   const fs::path clear = write("clear.yaml", std::string(kLinearFreeShort) +
                                                  "obstacles:\n  - {center: [0, 1.2, 0], radius: 0.7}\n");
-  const Outcome clean = run("run " + clear.string() + " --quiet --no-report --out " + out.string());
+  const Outcome clear_run = run("run " + clear.string() + " --quiet --no-report --out " + out.string());
+  EXPECT_EQ(clear_run.exit_code, 0) << clear_run.err;
+  EXPECT_EQ(clear_run.err.find("warning: " + clear.string() + ": target.position"), std::string::npos) << clear_run.err;
+  const nlohmann::json clear_summary = nlohmann::json::parse(read_text(out / "linear-short" / "summary.json"));
+  ASSERT_EQ(clear_summary["warnings"].size(), 1u) << clear_summary.dump();
+  EXPECT_EQ(clear_summary["warnings"][0].get<std::string>().rfind("controller.type: linear_mpc", 0), 0u);
+  // Without obstacles: an empty list.
+  const fs::path clean_file = write("clean.yaml", kLinearFreeShort);
+  const Outcome clean = run("run " + clean_file.string() + " --quiet --no-report --out " + out.string());
   EXPECT_EQ(clean.exit_code, 0) << clean.err;
-  EXPECT_EQ(clean.err.find("warning: " + clear.string()), std::string::npos) << clean.err;
+  EXPECT_EQ(clean.err.find("warning:"), std::string::npos) << clean.err;
   const nlohmann::json clean_summary = nlohmann::json::parse(read_text(out / "linear-short" / "summary.json"));
   EXPECT_TRUE(clean_summary["warnings"].is_array() && clean_summary["warnings"].empty()) << clean_summary.dump();
 }

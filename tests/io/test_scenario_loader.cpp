@@ -694,8 +694,8 @@ TEST(ScenarioLoader, WrongTypesAreReported) {
        "expected an integer, got the quoted text '20'"},
       {"controller", "controller:\n  type: nmpc\n  horizon: 10^30\n", "controller.horizon",
        "expected a number, got '10^30'"},
-      {"estimator", "estimator:\n  gnss: {outages: [8]}\n", "estimator.gnss.outages[0]", "expected a list, got '8'"},
-      {"estimator", "estimator:\n  gnss: {outages: [[8, 9, 11]]}\n", "estimator.gnss.outages[0]",
+      {"estimator", "estimator:\n  gnss: {outages: [8]}\n  type: ekf\n", "estimator.gnss.outages[0]", "expected a list, got '8'"},
+      {"estimator", "estimator:\n  gnss: {outages: [[8, 9, 11]]}\n  type: ekf\n", "estimator.gnss.outages[0]",
        "expected [start, end] (s), got a list of 3"},
       {"description", "description: [a, b]\n", "description", "expected text, got a list of 2"},
       {"model", "model: {kind: thrust_attitude}\n", "model", "expected one of thrust_attitude, double_integrator"},
@@ -711,11 +711,11 @@ TEST(ScenarioLoader, WrongTypesAreReported) {
       {"controller", "controller:\n  type: nmpc\n  solver: {max_iterations: many}\n",
        "controller.solver.max_iterations", "expected a number, got 'many'"},
       {"estimator", "estimator: ekf\n", "estimator", "expected a mapping with keys type, process_noise"},
-      {"estimator", "estimator:\n  gnss: {glitches: [[5, 6]]}\n", "estimator.gnss.glitches[0]",
+      {"estimator", "estimator:\n  gnss: {glitches: [[5, 6]]}\n  type: ekf\n", "estimator.gnss.glitches[0]",
        "expected a mapping with keys start, end, offset"},
-      {"estimator", "estimator:\n  gnss: {glitches: [{start: 5, end: 6}]}\n", "estimator.gnss.glitches[0].offset",
+      {"estimator", "estimator:\n  gnss: {glitches: [{start: 5, end: 6}]}\n  type: ekf\n", "estimator.gnss.glitches[0].offset",
        "required key is missing"},
-      {"estimator", "estimator:\n  gnss: {glitches: [{start: 5, end: 6, offset: [1, 2]}]}\n",
+      {"estimator", "estimator:\n  gnss: {glitches: [{start: 5, end: 6, offset: [1, 2]}]}\n  type: ekf\n",
        "estimator.gnss.glitches[0].offset", "expected a list of 3 numbers, got 2 values"},
       {"disturbance", "disturbance: {wind: 3}\n", "disturbance.wind", "expected a list of 3 numbers, got '3'"},
       {"sensing", "sensing: true\n", "sensing", "expected a mapping with keys range, sigma"},
@@ -778,17 +778,17 @@ TEST(ScenarioLoader, OutOfRangeValuesAreRejected) {
        "must be > 0"},
       {"controller", "controller:\n  type: nmpc\n  input_bounds: {min: [5, 0.4, -0.35], max: [13.5, 0.35, 0.35]}\n",
        "controller.input_bounds.min", "min[1] = 0.4 is above max[1] = 0.35"},
-      {"estimator", "estimator: {process_noise: -0.1}\n", "estimator.process_noise", "must be >= 0"},
-      {"estimator", "estimator: {initial_std: {position: 0}}\n", "estimator.initial_std.position", "must be > 0"},
-      {"estimator", "estimator: {initial_std: {velocity: -1}}\n", "estimator.initial_std.velocity", "must be > 0"},
-      {"estimator", "estimator: {initial_std: {attitude: 0}}\n", "estimator.initial_std.attitude", "must be > 0"},
-      {"estimator", "estimator: {gnss: {rate: 0}}\n", "estimator.gnss.rate", "must be in (0, 1000000], got 0"},
-      {"estimator", "estimator: {gnss: {rate: 1.5e6}}\n", "estimator.gnss.rate", "must be in (0, 1000000]"},
-      {"estimator", "estimator: {gnss: {sigma: 0}}\n", "estimator.gnss.sigma", "must be > 0"},
-      {"estimator", "estimator: {gnss: {outages: [[3, 2]]}}\n", "estimator.gnss.outages[0][1]",
+      {"estimator", "estimator: {type: ekf, process_noise: -0.1}\n", "estimator.process_noise", "must be >= 0"},
+      {"estimator", "estimator: {type: ekf, initial_std: {position: 0}}\n", "estimator.initial_std.position", "must be > 0"},
+      {"estimator", "estimator: {type: ekf, initial_std: {velocity: -1}}\n", "estimator.initial_std.velocity", "must be > 0"},
+      {"estimator", "estimator: {type: ekf, initial_std: {attitude: 0}}\n", "estimator.initial_std.attitude", "must be > 0"},
+      {"estimator", "estimator: {type: ekf, gnss: {rate: 0}}\n", "estimator.gnss.rate", "must be in (0, 1000000], got 0"},
+      {"estimator", "estimator: {type: ekf, gnss: {rate: 1.5e6}}\n", "estimator.gnss.rate", "must be in (0, 1000000]"},
+      {"estimator", "estimator: {type: ekf, gnss: {sigma: 0}}\n", "estimator.gnss.sigma", "must be > 0"},
+      {"estimator", "estimator: {type: ekf, gnss: {outages: [[3, 2]]}}\n", "estimator.gnss.outages[0][1]",
        "interval end 2 must be after its start 3"},
-      {"estimator", "estimator: {gnss: {outages: [[3, 3]]}}\n", "estimator.gnss.outages[0][1]", "must be after"},
-      {"estimator", "estimator: {gnss: {glitches: [{start: 6, end: 5, offset: [1, 0, 0]}]}}\n",
+      {"estimator", "estimator: {type: ekf, gnss: {outages: [[3, 3]]}}\n", "estimator.gnss.outages[0][1]", "must be after"},
+      {"estimator", "estimator: {type: ekf, gnss: {glitches: [{start: 6, end: 5, offset: [1, 0, 0]}]}}\n",
        "estimator.gnss.glitches[0].end", "interval end 5 must be after its start 6"},
       {"disturbance", "disturbance: {process_noise: -1}\n", "disturbance.process_noise", "must be >= 0"},
       {"sensing", "sensing: {range: 0}\n", "sensing.range", "must be > 0"},
@@ -1119,13 +1119,13 @@ TEST(ScenarioLoader, GnssIntervalListsAreLimited) {
   const std::string outage = "[1, 2]", glitch = "{start: 1, end: 2, offset: [1, 0, 0]}";
   const Scenario at_limit = parse_scenario(
       base_with("estimator", "estimator:\n  gnss:\n    outages: " + intervals(1000, outage) + "\n    glitches: " +
-                                 intervals(1000, glitch) + "\n"));
+                                 intervals(1000, glitch) + "\n  type: ekf\n"));
   EXPECT_EQ(at_limit.estimator.gnss.outages.size(), 1000u);
   EXPECT_EQ(at_limit.estimator.gnss.glitches.size(), 1000u);
 
   const auto issues = issues_of(
       base_with("estimator", "estimator:\n  gnss:\n    outages: " + intervals(1001, outage) + "\n    glitches: " +
-                                 intervals(1001, glitch) + "\n"));
+                                 intervals(1001, glitch) + "\n  type: ekf\n"));
   ASSERT_EQ(issues.size(), 2u) << all_messages(issues);
   EXPECT_EQ(issue_at(issues, "estimator.gnss.outages").message, "1001 intervals; at most 1000 are allowed");
   EXPECT_EQ(issue_at(issues, "estimator.gnss.outages").line, 13);
@@ -1244,6 +1244,44 @@ TEST(ScenarioLoader, TargetInsideASafetyShellIsAWarningNotAnError) {
                   base_with("obstacles", "obstacles:\n  - {center: [5, 1.25, 1], radius: 1}\nsafety_margin: 0\n")))
                   .empty());
   EXPECT_TRUE(scenario_warnings(parse_scenario(base_with("", ""))).empty());
+}
+
+// linear_mpc plans without the obstacles (SPEC: the controller of the obstacle-free case):
+// valid, but a warning says so; nmpc with the same spheres has none.
+TEST(ScenarioLoader, LinearMpcWithObstaclesIsAWarning) {
+  const std::string linear = kDoubleIntegratorBase +
+                             "controller:\n  type: linear_mpc\n  input_bounds: {min: [-1, -1, -1], max: [1, 1, 1]}\n";
+  const std::string spheres = "obstacles:\n  - {center: [9, 9, 9], radius: 1}\n  - {center: [-9, 9, 9], radius: 1}\n";
+  const std::vector<ScenarioIssue> warnings = scenario_warnings(parse_scenario(linear + spheres));
+  ASSERT_EQ(warnings.size(), 1u) << all_messages(warnings);
+  EXPECT_EQ(warnings[0].key_path, "controller.type");
+  EXPECT_TRUE(contains(warnings[0].message, "linear_mpc plans as if there were no obstacles")) << warnings[0].message;
+  EXPECT_TRUE(contains(warnings[0].message, "the 2 sphere(s) are only logged and scored")) << warnings[0].message;
+  EXPECT_TRUE(scenario_warnings(parse_scenario(linear)).empty());
+  EXPECT_TRUE(scenario_warnings(parse_scenario(base_with("obstacles", spheres))).empty());  // nmpc
+}
+
+// An estimator block must say which filter: without `type` the filter would be off (the
+// default when the block is absent) and the block's settings unused.
+TEST(ScenarioLoader, EstimatorBlockWithoutTypeIsRejected) {
+  const auto issues = issues_of(base_with("estimator", "estimator:\n  process_noise: 0.2\n  gnss: {rate: 10, sigma: 0.2}\n"));
+  ASSERT_EQ(issues.size(), 1u) << all_messages(issues);
+  EXPECT_EQ(issues[0].key_path, "estimator.type");
+  EXPECT_EQ(issues[0].message, "required key is missing");
+  EXPECT_EQ(issues[0].line, 11);  // the line of "estimator:"
+  EXPECT_EQ(parse_scenario(base_with("estimator", "estimator: {type: none}\n")).estimator.type, EstimatorKind::None);
+}
+
+// The name is also a folder's name, and the temporary folder beside it adds up to 24
+// characters: at most kMaxNameLength (200) characters.
+TEST(ScenarioLoader, NameLongerThanTwoHundredCharactersIsRejected) {
+  const std::string longest(scenario_limits::kMaxNameLength, 'a');
+  EXPECT_EQ(parse_scenario(base_with("name", "name: " + longest + "\n")).name, longest);
+  const auto issues = issues_of(base_with("name", "name: " + longest + "b\n"));
+  ASSERT_EQ(issues.size(), 1u) << all_messages(issues);
+  EXPECT_EQ(issues[0].key_path, "name");
+  EXPECT_EQ(issues[0].line, 1);
+  EXPECT_EQ(issues[0].message, "is 201 characters long; at most 200 (it names the output folder)");
 }
 
 TEST(ScenarioLoader, NoShippedScenarioHasAWarning) {

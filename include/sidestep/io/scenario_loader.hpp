@@ -27,6 +27,9 @@ inline constexpr std::size_t kMaxFileBytes = std::size_t{1} << 20;  ///< 1 MiB; 
 inline constexpr int kMaxNesting = 64;     ///< lists/mappings inside each other (a scenario needs 4)
 inline constexpr long kMaxValues = 100000; ///< scalars, lists and mappings in the file
 inline constexpr std::size_t kMaxIssues = 100;  ///< issues reported; one line then counts the rest
+/// Characters of `name`: it names the run folder, and the temporary folder beside it
+/// (".<name>.tmp-<pid>-<n>", up to 24 characters more) must fit a file name (255 bytes).
+inline constexpr std::size_t kMaxNameLength = 200;
 
 // Sizes of the run. A run keeps in memory, per controller step, a ~240 B record, the true
 // centre of every sphere and the N + 1 predicted positions of the plan (24 B each), and writes
