@@ -10,6 +10,8 @@
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <atomic>
+#include <charconv>
+#include <cstdint>
 #include <cerrno>
 #include <csignal>
 #include <cstring>
@@ -17,6 +19,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <functional>
+#include <limits>
 #include <iostream>
 #include <map>
 #include <optional>
@@ -200,6 +203,15 @@ void print_row(const sidestep::RunSummary& s, int width) {
   std::fflush(stdout);
 }
 
+/// A decimal integer in [0, 2^64 - 1], the whole text (no sign, no spaces); nullopt otherwise.
+std::optional<std::uint64_t> parse_seed(const std::string& text) {
+  std::uint64_t value = 0;
+  const char* end = text.data() + text.size();
+  const auto [stop, error] = std::from_chars(text.data(), end, value);
+  if (text.empty() || error != std::errc() || stop != end) return std::nullopt;
+  return value;
+}
+
 int command_run(std::vector<std::string> files, const std::string& out_dir,
                 std::optional<std::uint64_t> seed, bool strict, bool quiet, bool no_report) {
   if (files.empty()) {
@@ -211,10 +223,29 @@ int command_run(std::vector<std::string> files, const std::string& out_dir,
     }
     for (const std::string& name : kSeedScenarios) files.push_back((*dir / (name + ".yaml")).string());
   }
+  if (out_dir.empty()) {
+    std::cerr << "error: --out: the output folder is an empty path\n";
+    return kExitBadInput;
+  }
   install_interrupt_handlers();
   std::optional<std::vector<sidestep::Scenario>> scenarios = load_all(files);
   if (!scenarios) return kExitBadInput;
   if (g_interrupted.load()) return report_interrupt("nothing was run");
+  // Every destination before any flight: a run must not fly for minutes and then find a
+  // file (or a folder of the user's) where its folder goes.
+  bool destinations_ok = true;
+  for (const sidestep::Scenario& scenario : *scenarios) {
+    try {
+      sidestep::check_run_destination(out_dir, scenario.name);
+    } catch (const std::exception& error) {
+      std::cerr << "error: " << error.what() << '\n';
+      destinations_ok = false;
+    }
+  }
+  if (!destinations_ok) {
+    std::cerr << "error: nothing was run\n";
+    return kExitOutputError;
+  }
 
   int width = 20;  // the name column fits the longest name
   for (const sidestep::Scenario& scenario : *scenarios) {
@@ -386,12 +417,12 @@ int main(int argc, char** argv) {
 
   std::vector<std::string> run_files;
   std::string out_dir = "runs";
-  std::optional<std::uint64_t> seed;
+  std::optional<std::string> seed_text;  // parsed below: CLI11 would wrap -1 to 2^64 - 1
   bool strict = false, quiet = false, no_report = false;
   CLI::App* run = app.add_subcommand("run", "Fly scenarios (the four seed scenarios by default)");
   run->add_option("scenarios", run_files, "Scenario files (YAML)");
   run->add_option("--out", out_dir, "Output folder (default: runs)");
-  run->add_option("--seed", seed, "Override every scenario's noise seed");
+  run->add_option("--seed", seed_text, "Override every scenario's noise seed (0 .. 2^64 - 1)");
   run->add_flag("--strict", strict, "Exit 1 if any run collided or did not reach its target");
   run->add_flag("--quiet", quiet, "Print nothing but errors");
   run->add_flag("--no-report", no_report, "Write no report.html (nor index.html)");
@@ -426,7 +457,18 @@ int main(int argc, char** argv) {
   }
 
   try {
-    if (run->parsed()) return command_run(run_files, out_dir, seed, strict, quiet, no_report);
+    if (run->parsed()) {
+      std::optional<std::uint64_t> seed;
+      if (seed_text) {
+        seed = parse_seed(*seed_text);
+        if (!seed) {
+          std::cerr << "error: --seed: '" << *seed_text << "' is not an integer in [0, "
+                    << std::numeric_limits<std::uint64_t>::max() << "]\n";
+          return kExitBadInput;
+        }
+      }
+      return command_run(run_files, out_dir, seed, strict, quiet, no_report);
+    }
     if (report->parsed()) return command_report(report_dirs, index_file, report_quiet);
     if (validate->parsed()) return command_validate(validate_files, validate_quiet);
   } catch (const std::exception& error) {

@@ -304,6 +304,27 @@ std::string scenario_json(const Scenario& s) {
   return j.dump(2) + "\n";
 }
 
+void check_run_destination(const std::filesystem::path& out_dir, const std::string& name) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (out_dir.empty()) throw std::runtime_error("the output folder is an empty path");
+  const fs::file_status dir_status = fs::status(out_dir, ec);
+  if (fs::exists(dir_status) && !fs::is_directory(dir_status)) {
+    throw std::runtime_error("cannot write runs into " + out_dir.string() + ": it exists and is not a folder");
+  }
+  const fs::path destination = out_dir / name;
+  const fs::file_status status = fs::symlink_status(destination, ec);
+  if (!fs::exists(status)) return;
+  const bool run_folder = fs::is_directory(status) &&
+                          fs::is_regular_file(fs::symlink_status(destination / "summary.json", ec));
+  if (run_folder || (fs::is_directory(status) && fs::is_empty(destination, ec) && !ec)) return;
+  const char* what = fs::is_directory(status) ? "a folder without summary.json"
+                     : fs::is_symlink(status) ? "a symbolic link"
+                                              : "a file";
+  throw std::runtime_error("will not replace " + destination.string() + ": it is " + what +
+                           ", not an earlier run's folder; move it, or write the runs elsewhere (--out)");
+}
+
 std::filesystem::path write_run(const Scenario& scenario, const RunResult& result,
                                 const std::filesystem::path& out_dir) {
   return write_run(scenario, result, out_dir, {});
@@ -314,6 +335,7 @@ std::filesystem::path write_run(const Scenario& scenario, const RunResult& resul
                                 const std::function<void(const std::filesystem::path&)>& finish) {
   namespace fs = std::filesystem;
   std::error_code ec;
+  check_run_destination(out_dir, scenario.name);
   fs::create_directories(out_dir, ec);
   if (ec) throw std::runtime_error("cannot create " + out_dir.string() + ": " + ec.message());
 

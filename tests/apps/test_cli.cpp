@@ -489,6 +489,73 @@ TEST_F(CliAtomic, ACompletedRunReplacesAnOldFolderOfItsName) {
   EXPECT_TRUE(hidden_entries(out).empty()) << hidden_entries(out).front();
 }
 
+// A run replaces only an earlier run's folder (one that holds summary.json) or an empty one:
+// a folder of the user's or a file at DIR/<name> stops `run` before it flies anything, exit 3,
+// and each such path is named.
+TEST_F(CliAtomic, ARunReplacesNothingButAnEarlierRunAndChecksEveryDestinationBeforeFlying) {
+  const fs::path first = write("short.yaml", kLinearFreeShort);
+  std::string text = kLinearFreeShort;
+  const fs::path second = write("second.yaml", text.replace(text.find("linear-short"), 12, "linear-second"));
+  text = kLinearFreeShort;
+  const fs::path third = write("third.yaml", text.replace(text.find("linear-short"), 12, "linear-third"));
+  const fs::path out = dir_ / "runs";
+  fs::create_directories(out / "linear-short" / "thesis");
+  std::ofstream(out / "linear-short" / "thesis" / "ch1.tex") << "years of work\n";
+  std::ofstream(out / "linear-third") << "a file of the user's\n";
+
+  const Outcome refused = run("run " + first.string() + " " + second.string() + " " + third.string() +
+                              " --no-report --out " + out.string());
+  EXPECT_EQ(refused.exit_code, 3) << refused.err;
+  EXPECT_NE(refused.err.find("will not replace " + (out / "linear-short").string() +
+                             ": it is a folder without summary.json"),
+            std::string::npos)
+      << refused.err;
+  EXPECT_NE(refused.err.find("will not replace " + (out / "linear-third").string() + ": it is a file"),
+            std::string::npos)
+      << refused.err;
+  EXPECT_NE(refused.err.find("nothing was run"), std::string::npos) << refused.err;
+  EXPECT_EQ(refused.out, "") << "no run was flown, so no result row";
+  EXPECT_EQ(read_text(out / "linear-short" / "thesis" / "ch1.tex"), "years of work\n");
+  EXPECT_EQ(read_text(out / "linear-third"), "a file of the user's\n");
+  EXPECT_FALSE(fs::exists(out / "linear-second")) << "checked before the first flight";
+  EXPECT_TRUE(hidden_entries(out).empty()) << hidden_entries(out).front();
+
+  // An empty folder is replaced; so is an earlier run's, as ACompletedRunReplacesAnOldFolderOfItsName shows.
+  fs::remove_all(out / "linear-short");
+  fs::remove(out / "linear-third");
+  fs::create_directories(out / "linear-short");
+  const Outcome ran = run("run " + first.string() + " --quiet --no-report --out " + out.string());
+  EXPECT_EQ(ran.exit_code, 0) << ran.err;
+  EXPECT_TRUE(fs::is_regular_file(out / "linear-short" / "summary.json"));
+
+  // A folder without summary.json is refused by write_run itself too (the library's check).
+  fs::remove(out / "linear-short" / "summary.json");
+  const Outcome again = run("run " + first.string() + " --quiet --no-report --out " + out.string());
+  EXPECT_EQ(again.exit_code, 3) << again.err;
+  EXPECT_TRUE(fs::is_regular_file(out / "linear-short" / "trajectory.csv")) << "left as it was";
+}
+
+TEST_F(Cli, SeedOutsideItsRangeAndAnEmptyOutputPathAreUsageErrors) {
+  const fs::path scenario = write("short.yaml", kLinearFreeShort);
+  const fs::path out = dir_ / "runs";
+  for (const std::string seed : {"-1", "18446744073709551616", "99999999999999999999999", "12abc", "' 7'", "''"}) {
+    const Outcome bad = run("run " + scenario.string() + " --quiet --no-report --seed " + seed + " --out " + out.string());
+    EXPECT_EQ(bad.exit_code, 2) << seed << ": " << bad.err;
+    EXPECT_NE(bad.err.find("error: --seed:"), std::string::npos) << seed << ": " << bad.err;
+    EXPECT_FALSE(fs::exists(out)) << seed;
+  }
+  // The largest seed is accepted and recorded as given.
+  const Outcome largest =
+      run("run " + scenario.string() + " --quiet --no-report --seed 18446744073709551615 --out " + out.string());
+  ASSERT_EQ(largest.exit_code, 0) << largest.err;
+  const nlohmann::json flown = nlohmann::json::parse(read_text(out / "linear-short" / "scenario.json"));
+  EXPECT_EQ(flown["simulation"]["seed"].get<std::uint64_t>(), 18446744073709551615ull);
+
+  const Outcome empty_out = run("run " + scenario.string() + " --quiet --no-report --out ''");
+  EXPECT_EQ(empty_out.exit_code, 2) << empty_out.err;
+  EXPECT_NE(empty_out.err.find("--out: the output folder is an empty path"), std::string::npos) << empty_out.err;
+}
+
 // The process may write at most 8 KiB per file (RLIMIT_FSIZE; SIGXFSZ ignored, so a write
 // fails with EFBIG): trajectory.csv cannot be written. Nothing new appears, the old run stays.
 TEST_F(CliAtomic, AWriteThatFailsExitsThreeLeavesNoTemporaryAndKeepsTheOldRun) {

@@ -25,10 +25,19 @@ std::string horizon_csv(const RunLog& log);
 /// other readers of a run folder need without the YAML file: radii, bounds, limits).
 std::string scenario_json(const Scenario& scenario);
 
+/// Throws std::runtime_error naming the path when a run named `name` cannot be written into
+/// `out_dir`: out_dir exists and is not a folder, or out_dir/<name> exists and is not a run
+/// folder (a folder holding a summary.json file). A run replaces only an earlier run's folder;
+/// anything else at that path (a plain file, a folder of the user's) is left alone. Creates
+/// and changes nothing. write_run checks it before writing; the CLI checks every scenario's
+/// destination before it flies the first.
+void check_run_destination(const std::filesystem::path& out_dir, const std::string& name);
+
 /// Writes the run folder atomically: everything goes to a temporary folder beside it,
 /// DIR/.<name>.tmp-<pid>-<n>, which is renamed to DIR/<name> once complete. An old folder of
 /// that name is replaced in one step where Linux allows (the two are exchanged, then the old
-/// one is removed), else moved away, replaced and removed. Returns the folder written. Throws
+/// one is removed), else moved away, replaced and removed; anything at DIR/<name> that is not
+/// a run folder is refused first (check_run_destination). Returns the folder written. Throws
 /// std::runtime_error on I/O failure, after removing the temporary folder: a failed write
 /// leaves DIR/<name> as it was.
 std::filesystem::path write_run(const Scenario& scenario, const RunResult& result,
