@@ -285,6 +285,11 @@ int command_run(std::vector<std::string> files, const std::string& out_dir,
       std::cerr << "error: " << error.what() << '\n';
       return kExitOutputError;
     }
+    // Warnings from the flight itself (a diverged run), after those of the file (said at load).
+    const std::size_t from_file = sidestep::scenario_warnings(scenario).size();
+    for (std::size_t i = from_file; i < result.summary.warnings.size(); ++i) {
+      std::cerr << "warning: " << scenario.source_file << ": " << result.summary.warnings[i] << '\n';
+    }
     if (!quiet) print_row(result.summary, width);
     all_good = all_good && result.summary.reached && !result.summary.collision;
   }

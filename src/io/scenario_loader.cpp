@@ -36,6 +36,8 @@
 #include <type_traits>
 #include <utility>
 
+#include "sidestep/model/thrust_attitude.hpp"  // the attitude time constants (scenario_warnings)
+
 namespace sidestep {
 
 namespace {
@@ -1103,6 +1105,22 @@ Scenario parse_scenario(const std::string& yaml_text, const std::string& file) {
 std::vector<ScenarioIssue> scenario_warnings(const Scenario& scenario) {
   std::vector<ScenarioIssue> warnings;
   const std::string file = scenario.source_file.empty() ? "<string>" : scenario.source_file;
+  if (scenario.model == ModelKind::ThrustAttitude) {
+    // The roll and pitch loops are first order, x' = (u - x) / tau: an explicit step of dt is
+    // stable for dt <= 2 tau (Euler) or 2.785 tau (RK4, the real root of its stability
+    // polynomial). Beyond it the controller's predictions and the filter's grow without
+    // bound (the truth, integrated in substeps, does not).
+    const ThrustAttitudeParams model{};
+    const double tau = std::min(model.tau_roll, model.tau_pitch);
+    const bool rk4 = scenario.controller.integrator == Integrator::Rk4;
+    const double limit = (rk4 ? 2.785293 : 2.0) * tau;
+    if (scenario.dt > limit) {
+      warnings.push_back({file, 0, "dt",
+                          "above " + format_number(limit) + " s, where the " + (rk4 ? "rk4" : "euler") +
+                              " prediction of roll and pitch (time constant " + format_number(tau) +
+                              " s) is unstable: the controller's plans and the filter diverge"});
+    }
+  }
   if (scenario.controller.type == ControllerKind::LinearMpc && !scenario.obstacles.empty()) {
     warnings.push_back({file, 0, "controller.type",
                         "linear_mpc plans as if there were no obstacles (SPEC: it is the controller for the "

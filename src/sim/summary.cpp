@@ -1,5 +1,7 @@
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
+#include <cstdio>
 #include <vector>
 
 #include "sidestep/guidance/route_planner.hpp"
@@ -48,6 +50,32 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
     out.shortest_path_length = planner.plan(s.start_position, s.target_position, s.obstacles, 0.0).length;
   }
   if (log.steps.empty()) return out;
+  // A run whose numbers stopped being numbers says so: the figures below then mean little.
+  const auto first_not_finite = [&log](auto&& finite) -> const StepRecord* {
+    for (const StepRecord& row : log.steps) {
+      if (!finite(row)) return &row;
+    }
+    return nullptr;
+  };
+  const auto diverged = [&out, &log](const char* what, const StepRecord& row) {
+    char text[256];
+    std::snprintf(text, sizeof(text),
+                  "%s is not finite from t = %g s (step k = %zu of %zu) on: the run diverged (dt too "
+                  "large for the model, or extreme values), and the figures from it mean little",
+                  what, row.t, static_cast<std::size_t>(&row - log.steps.data()), log.steps.size());
+    out.warnings.push_back(text);
+  };
+  if (const StepRecord* row = first_not_finite([](const StepRecord& r) {
+        return r.position.allFinite() && r.velocity.allFinite() && r.attitude.allFinite();
+      })) {
+    diverged("state: the true state", *row);
+  }
+  if (const StepRecord* row = first_not_finite([](const StepRecord& r) {
+        return !r.has_estimate || (r.est_position.allFinite() && r.est_velocity.allFinite() &&
+                                   r.est_position_std.allFinite());
+      })) {
+    diverged("estimator: the filter's estimate", *row);
+  }
 
   std::size_t reach_index = log.steps.size() - 1;
   for (std::size_t k = 0; k < log.steps.size(); ++k) {

@@ -632,6 +632,33 @@ TEST_F(Cli, TargetInsideASafetyShellIsAWarningAndTheRunStillFlies) {
   EXPECT_TRUE(clean_summary["warnings"].is_array() && clean_summary["warnings"].empty()) << clean_summary.dump();
 }
 
+// dt = 10 s for a 0.5 s attitude loop: a warning at validation (the Euler prediction is
+// unstable), and after the flight another naming where the filter's estimate stopped being
+// finite, on stderr and in summary.json.
+TEST_F(Cli, ADivergingRunIsAWarningAtLoadAndAfterTheFlight) {
+  const fs::path scenario = write("coarse.yaml", R"(
+name: coarse
+model: thrust_attitude
+dt: 10
+duration: 200
+start: {position: [0, -2, 1], velocity: [0.2, 0.2, 0.1], attitude: [1.0, 0.5]}
+target: {position: [2, 10, 5], tolerance: 0.2}
+controller: {type: nmpc, horizon: 14}
+estimator: {type: ekf, process_noise: 0.1, gnss: {rate: 20.0, sigma: 0.1}}
+)");
+  const fs::path out = dir_ / "runs";
+  const Outcome ran = run("run " + scenario.string() + " --quiet --no-report --out " + out.string());
+  EXPECT_EQ(ran.exit_code, 0) << ran.err;
+  EXPECT_NE(ran.err.find("warning: " + scenario.string() + ": dt: above 1 s, where the euler prediction"),
+            std::string::npos)
+      << ran.err;
+  const std::string diverged = "estimator: the filter's estimate is not finite from t = ";
+  EXPECT_NE(ran.err.find("warning: " + scenario.string() + ": " + diverged), std::string::npos) << ran.err;
+  const nlohmann::json summary = nlohmann::json::parse(read_text(out / "coarse" / "summary.json"));
+  ASSERT_EQ(summary["warnings"].size(), 2u) << summary.dump();
+  EXPECT_EQ(summary["warnings"][1].get<std::string>().rfind(diverged, 0), 0u) << summary.dump();
+}
+
 TEST_F(Cli, StartOrTargetInsideAStaticOrMovingSphereIsAnErrorAndWritesNothing) {
   const fs::path out = dir_ / "runs";
   // The target [0, 0, 0] inside a static sphere; the start [6, 3, 5] inside a moving one at t = 0.

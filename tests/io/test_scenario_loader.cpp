@@ -1261,6 +1261,30 @@ TEST(ScenarioLoader, LinearMpcWithObstaclesIsAWarning) {
   EXPECT_TRUE(scenario_warnings(parse_scenario(base_with("obstacles", spheres))).empty());  // nmpc
 }
 
+// Roll and pitch follow x' = (u - x) / tau with tau = 0.5 s: an explicit prediction step of
+// dt is stable up to 2 tau (Euler) or 2.785 tau (RK4). Beyond it, a warning.
+TEST(ScenarioLoader, ADtAboveTheAttitudePredictionsStabilityLimitIsAWarning) {
+  const auto warnings_at = [](const std::string& dt, const std::string& integrator) {
+    std::string yaml = base_with("controller", "controller:\n  type: nmpc\n  integrator: " + integrator + "\n");
+    yaml.replace(yaml.find("dt: 0.05"), 8, "dt: " + dt);
+    return scenario_warnings(parse_scenario(yaml));
+  };
+  EXPECT_TRUE(warnings_at("1.0", "euler").empty());
+  const std::vector<ScenarioIssue> euler = warnings_at("1.01", "euler");
+  ASSERT_EQ(euler.size(), 1u) << all_messages(euler);
+  EXPECT_EQ(euler[0].key_path, "dt");
+  EXPECT_EQ(euler[0].message,
+            "above 1 s, where the euler prediction of roll and pitch (time constant 0.5 s) is unstable: the "
+            "controller's plans and the filter diverge");
+  EXPECT_TRUE(warnings_at("1.39", "rk4").empty());
+  ASSERT_EQ(warnings_at("1.4", "rk4").size(), 1u);
+  // The double integrator has no attitude loop.
+  std::string double_integrator = kDoubleIntegratorBase +
+                                  "controller:\n  type: linear_mpc\n  input_bounds: {min: [-1, -1, -1], max: [1, 1, 1]}\n";
+  double_integrator.replace(double_integrator.find("dt: 0.1\nduration: 1\n"), 20, "dt: 5\nduration: 10\n");
+  EXPECT_TRUE(scenario_warnings(parse_scenario(double_integrator)).empty());
+}
+
 // An estimator block must say which filter: without `type` the filter would be off (the
 // default when the block is absent) and the block's settings unused.
 TEST(ScenarioLoader, EstimatorBlockWithoutTypeIsRejected) {

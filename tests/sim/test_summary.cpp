@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 
 #include "sidestep/sim/closed_loop.hpp"
 
@@ -51,6 +52,35 @@ TEST(Summary, TimeToTargetPathLengthAndFinalErrorFollowSpecDefinitions) {
   EXPECT_FALSE(s.min_clearance.has_value());
   EXPECT_FALSE(s.collision);
   EXPECT_FALSE(s.estimation.has_value());
+}
+
+// A log whose true state or estimate stops being finite gets a warning naming the first such
+// step (the run diverged); a finite log gets none.
+TEST(Summary, ANonFiniteStateOrEstimateIsAWarningNamingItsFirstStep) {
+  EXPECT_TRUE(summarize(straight_line_scenario(), straight_line_log()).warnings.empty());
+
+  RunLog log = straight_line_log();
+  log.steps[3].velocity.y() = std::numeric_limits<double>::quiet_NaN();
+  log.steps[4].position.x() = std::numeric_limits<double>::infinity();
+  const RunSummary state = summarize(straight_line_scenario(), log);
+  ASSERT_EQ(state.warnings.size(), 1u);
+  EXPECT_EQ(state.warnings[0].rfind("state: the true state is not finite from t = 3 s (step k = 3 of 5) on: "
+                                    "the run diverged",
+                                    0),
+            0u)
+      << state.warnings[0];
+
+  RunLog estimated = straight_line_log();
+  for (StepRecord& row : estimated.steps) {
+    row.has_estimate = true;
+    row.est_position = row.position;
+  }
+  estimated.steps[2].est_position_std.z() = -std::numeric_limits<double>::quiet_NaN();
+  const RunSummary estimate = summarize(straight_line_scenario(), estimated);
+  ASSERT_EQ(estimate.warnings.size(), 1u);
+  EXPECT_EQ(estimate.warnings[0].rfind("estimator: the filter's estimate is not finite from t = 2 s (step k = 2 of 5)", 0),
+            0u)
+      << estimate.warnings[0];
 }
 
 TEST(Summary, NotReachedWhenTheDroneLeavesTheTargetBallAgain) {
