@@ -365,6 +365,19 @@ int command_report(const std::vector<std::string>& args, std::string index_file,
     }
     index_file = (parent / "index.html").string();
   }
+  if (!index_file.empty()) {
+    // Where the index goes, before any report.html is rewritten.
+    std::error_code ec;
+    const fs::path index(index_file);
+    const fs::path parent = index.has_parent_path() ? index.parent_path() : fs::path(".");
+    const char* problem = fs::is_directory(index, ec)     ? "it is a folder"
+                          : !fs::is_directory(parent, ec) ? "its folder does not exist"
+                                                          : nullptr;
+    if (problem != nullptr) {
+      std::cerr << "error: --index: cannot write " << index_file << ": " << problem << " (nothing was written)\n";
+      return kExitOutputError;
+    }
+  }
   const std::optional<sidestep::ViewerBundle> bundle = find_bundle("no report written");
   if (!bundle) return kExitBadInput;
   try {

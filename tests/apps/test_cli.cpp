@@ -535,6 +535,23 @@ TEST_F(CliAtomic, ARunReplacesNothingButAnEarlierRunAndChecksEveryDestinationBef
   EXPECT_TRUE(fs::is_regular_file(out / "linear-short" / "trajectory.csv")) << "left as it was";
 }
 
+// `report --index` to a folder, or into a folder that does not exist, fails before any
+// report.html is (re)written.
+TEST_F(Cli, ReportChecksTheIndexPathBeforeWritingAnyReport) {
+  const fs::path scenario = write("short.yaml", kLinearFreeShort);
+  const fs::path out = dir_ / "runs";
+  ASSERT_EQ(run("run " + scenario.string() + " --quiet --no-report --out " + out.string()).exit_code, 0);
+  fs::create_directories(dir_ / "a-folder");
+  for (const fs::path& index : {dir_ / "a-folder", dir_ / "missing" / "index.html"}) {
+    const Outcome bad = run("report " + (out / "linear-short").string() + " --index " + index.string());
+    EXPECT_EQ(bad.exit_code, 3) << bad.err;
+    EXPECT_NE(bad.err.find("error: --index: cannot write " + index.string()), std::string::npos) << bad.err;
+    EXPECT_FALSE(fs::exists(out / "linear-short" / "report.html")) << index;
+  }
+  EXPECT_TRUE(fs::is_empty(dir_ / "a-folder"));
+  EXPECT_FALSE(fs::exists(dir_ / "missing"));
+}
+
 TEST_F(Cli, SeedOutsideItsRangeAndAnEmptyOutputPathAreUsageErrors) {
   const fs::path scenario = write("short.yaml", kLinearFreeShort);
   const fs::path out = dir_ / "runs";
