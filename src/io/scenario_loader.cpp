@@ -1121,6 +1121,46 @@ std::vector<ScenarioIssue> scenario_warnings(const Scenario& scenario) {
                               " s) is unstable: the controller's plans and the filter diverge"});
     }
   }
+  {
+    // With Euler an input reaches the position only some stages later: p_{k+1} = p_k + dt v_k,
+    // and (thrust_attitude) roll and pitch act through the attitude state first. A horizon
+    // shorter than that, with no velocity weight, gives a cost no roll/pitch (or, for the
+    // double integrator, no) input can change: the controller cannot steer.
+    const bool attitude = scenario.model == ModelKind::ThrustAttitude;
+    const CostWeights& w = scenario.controller.weights;
+    const bool velocity_weighted = w.velocity > 0.0 || w.terminal_velocity > 0.0;
+    const int needed = attitude ? (velocity_weighted ? 2 : 3) : (velocity_weighted ? 1 : 2);
+    if (scenario.controller.integrator == Integrator::Euler && scenario.controller.horizon < needed) {
+      warnings.push_back(
+          {file, 0, "controller.horizon",
+           std::to_string(scenario.controller.horizon) + " with euler: no " + (attitude ? "roll or pitch " : "") +
+               "input reaches a weighted state within the horizon (p_{k+1} = p_k + dt v_k" +
+               (attitude ? ", and the angles act through the attitude state" : "") +
+               "), so the controller cannot steer; N >= " + std::to_string(needed) + " with these weights"});
+    }
+  }
+  if (scenario.model == ModelKind::ThrustAttitude) {
+    const double g = ThrustAttitudeParams{}.gravity;
+    const Eigen::Vector3d& lo = scenario.controller.input_min;
+    const Eigen::Vector3d& hi = scenario.controller.input_max;
+    if (hi(0) < g || lo(0) > g) {
+      warnings.push_back({file, 0, hi(0) < g ? "controller.input_bounds.max" : "controller.input_bounds.min",
+                          "the thrust range [" + format_number(lo(0)) + ", " + format_number(hi(0)) +
+                              "] m/s^2 excludes hover (g = " + format_number(g) + " m/s^2): the drone cannot hold "
+                              "its altitude"});
+    }
+  }
+  for (std::size_t j = 0; j < scenario.obstacles.size(); ++j) {
+    const Sphere& sphere = scenario.obstacles[j];
+    const double distance = (scenario.start_position - sphere.center).norm();
+    const double shell = sphere.radius + scenario.safety_margin;
+    if (distance >= sphere.radius && distance < shell) {
+      warnings.push_back({file, 0, "start.position",
+                          "inside the safety shell of obstacles[" + std::to_string(j) + "] at t = 0 (" +
+                              format_number(distance) + " m from its centre; radius + safety_margin = " +
+                              format_number(shell) + " m): the first plans cannot keep out of the shell"});
+    }
+  }
   if (scenario.controller.type == ControllerKind::LinearMpc && !scenario.obstacles.empty()) {
     warnings.push_back({file, 0, "controller.type",
                         "linear_mpc plans as if there were no obstacles (SPEC: it is the controller for the "

@@ -1285,6 +1285,40 @@ TEST(ScenarioLoader, ADtAboveTheAttitudePredictionsStabilityLimitIsAWarning) {
   EXPECT_TRUE(scenario_warnings(parse_scenario(double_integrator)).empty());
 }
 
+// With Euler, roll and pitch reach the position three stages later (the velocity two): a
+// shorter horizon without a velocity weight cannot steer, a warning. So is a thrust range
+// without hover in it, and a start inside a safety shell.
+TEST(ScenarioLoader, AHorizonNoInputCanSteerAThrustRangeWithoutHoverAndAStartInAShellAreWarnings) {
+  const auto warnings_for = [](const std::string& controller) {
+    return scenario_warnings(parse_scenario(base_with("controller", "controller:\n  type: nmpc\n" + controller)));
+  };
+  const std::vector<ScenarioIssue> short_horizon = warnings_for("  horizon: 2\n");
+  ASSERT_EQ(short_horizon.size(), 1u) << all_messages(short_horizon);
+  EXPECT_EQ(short_horizon[0].key_path, "controller.horizon");
+  EXPECT_TRUE(contains(short_horizon[0].message, "2 with euler: no roll or pitch input reaches a weighted state"))
+      << short_horizon[0].message;
+  EXPECT_TRUE(contains(short_horizon[0].message, "N >= 3 with these weights")) << short_horizon[0].message;
+  EXPECT_TRUE(warnings_for("  horizon: 3\n").empty());
+  EXPECT_TRUE(warnings_for("  horizon: 2\n  weights: {terminal_velocity: 1}\n").empty());
+  ASSERT_EQ(warnings_for("  horizon: 1\n  weights: {velocity: 1}\n").size(), 1u);
+  EXPECT_TRUE(warnings_for("  horizon: 1\n  integrator: rk4\n").empty());
+
+  const std::vector<ScenarioIssue> no_hover =
+      warnings_for("  input_bounds: {min: [5, -0.35, -0.35], max: [9.5, 0.35, 0.35]}\n");
+  ASSERT_EQ(no_hover.size(), 1u) << all_messages(no_hover);
+  EXPECT_EQ(no_hover[0].key_path, "controller.input_bounds.max");
+  EXPECT_TRUE(contains(no_hover[0].message, "the thrust range [5, 9.5] m/s^2 excludes hover")) << no_hover[0].message;
+  ASSERT_EQ(warnings_for("  input_bounds: {min: [10, -0.35, -0.35], max: [13.5, 0.35, 0.35]}\n").size(), 1u);
+
+  // Start [0, 0, 1]; a sphere of radius 1 at 1.25 m, inside its 1.5 m shell (r_s 0.5).
+  const std::vector<ScenarioIssue> start = scenario_warnings(
+      parse_scenario(base_with("obstacles", "obstacles:\n  - {center: [0, 1.25, 1], radius: 1}\n")));
+  ASSERT_EQ(start.size(), 1u) << all_messages(start);
+  EXPECT_EQ(start[0].key_path, "start.position");
+  EXPECT_TRUE(contains(start[0].message, "inside the safety shell of obstacles[0] at t = 0 (1.25 m from its centre"))
+      << start[0].message;
+}
+
 // An estimator block must say which filter: without `type` the filter would be off (the
 // default when the block is absent) and the block's settings unused.
 TEST(ScenarioLoader, EstimatorBlockWithoutTypeIsRejected) {
