@@ -242,6 +242,15 @@ int command_run(std::vector<std::string> files, const std::string& out_dir,
       destinations_ok = false;
     }
   }
+  if (destinations_ok) {
+    // The output folder too (a read-only parent, say), rather than after the first flight.
+    std::error_code ec;
+    fs::create_directories(out_dir, ec);
+    if (ec) {
+      std::cerr << "error: cannot create " << out_dir << ": " << ec.message() << '\n';
+      destinations_ok = false;
+    }
+  }
   if (!destinations_ok) {
     std::cerr << "error: nothing was run\n";
     return kExitOutputError;

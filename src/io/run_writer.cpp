@@ -35,12 +35,19 @@ void append_numbers(std::string& out, const Eigen::Ref<const Eigen::VectorXd>& v
 
 void append_empty(std::string& out, int count) { out.append(static_cast<std::size_t>(count), ','); }
 
+// The reason of a failed stream operation: errno of the system call that failed, when the
+// library left one (it does for open, write and close on Linux), else nothing.
+std::string stream_error() {
+  return errno != 0 ? std::string(": ") + std::strerror(errno) : std::string();
+}
+
 void write_file(const std::filesystem::path& path, const std::string& text) {
+  errno = 0;
   std::ofstream file(path, std::ios::binary | std::ios::trunc);
-  if (!file) throw std::runtime_error("cannot open " + path.string() + " for writing");
+  if (!file) throw std::runtime_error("cannot open " + path.string() + " for writing" + stream_error());
   file.write(text.data(), static_cast<std::streamsize>(text.size()));
   file.close();
-  if (!file) throw std::runtime_error("cannot write " + path.string());
+  if (!file) throw std::runtime_error("cannot write " + path.string() + stream_error());
 }
 
 /// ".<name>.<kind>-<pid>-<n>": hidden (`sidestep report` skips dot folders), beside the

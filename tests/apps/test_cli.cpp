@@ -591,6 +591,7 @@ TEST_F(CliAtomic, AWriteThatFailsExitsThreeLeavesNoTemporaryAndKeepsTheOldRun) {
   ASSERT_TRUE(WIFEXITED(status));
   EXPECT_EQ(WEXITSTATUS(status), 3) << read_text(err);
   EXPECT_NE(read_text(err).find("cannot write"), std::string::npos) << read_text(err);
+  EXPECT_NE(read_text(err).find("trajectory.csv: File too large"), std::string::npos) << "the reason, errno's";
   EXPECT_EQ(read_text(out / "linear-short" / "summary.json"), old_summary);
   EXPECT_TRUE(hidden_entries(out).empty()) << hidden_entries(out).front();
 
@@ -599,6 +600,13 @@ TEST_F(CliAtomic, AWriteThatFailsExitsThreeLeavesNoTemporaryAndKeepsTheOldRun) {
   const Outcome blocked = run("run " + scenario.string() + " --quiet --no-report --out " + (dir_ / "blocked").string());
   EXPECT_EQ(blocked.exit_code, 3) << blocked.err;
   EXPECT_EQ(read_text(dir_ / "blocked"), "a file\n");
+  // Nor one below a file: said before the flight (no result row), with the reason.
+  const Outcome below = run("run " + scenario.string() + " --no-report --out " + (dir_ / "blocked" / "runs").string());
+  EXPECT_EQ(below.exit_code, 3) << below.err;
+  EXPECT_NE(below.err.find("cannot create " + (dir_ / "blocked" / "runs").string() + ": Not a directory"),
+            std::string::npos)
+      << below.err;
+  EXPECT_EQ(below.out, "");
 }
 
 // A target in the shell r_j + r_s of a sphere is a warning at validation and in summary.json;
