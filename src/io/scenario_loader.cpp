@@ -1150,35 +1150,29 @@ std::vector<ScenarioIssue> scenario_warnings(const Scenario& scenario) {
                               "its altitude"});
     }
   }
-  for (std::size_t j = 0; j < scenario.obstacles.size(); ++j) {
-    const Sphere& sphere = scenario.obstacles[j];
-    const double distance = (scenario.start_position - sphere.center).norm();
-    const double shell = sphere.radius + scenario.safety_margin;
-    if (distance >= sphere.radius && distance < shell) {
-      warnings.push_back({file, 0, "start.position",
-                          "inside the safety shell of obstacles[" + std::to_string(j) + "] at t = 0 (" +
-                              format_number(distance) + " m from its centre; radius + safety_margin = " +
-                              format_number(shell) + " m): the first plans cannot keep out of the shell"});
+  // A point outside every sphere (the loader's error otherwise) but inside a shell at t = 0.
+  const auto in_shell = [&](const Eigen::Vector3d& point, const char* key_path, const char* consequence) {
+    for (std::size_t j = 0; j < scenario.obstacles.size(); ++j) {
+      const Sphere& sphere = scenario.obstacles[j];
+      const double distance = (point - sphere.center).norm();
+      const double shell = sphere.radius + scenario.safety_margin;
+      if (distance >= sphere.radius && distance < shell) {
+        warnings.push_back({file, 0, key_path,
+                            "inside the safety shell of obstacles[" + std::to_string(j) + "] at t = 0 (" +
+                                format_number(distance) + " m from its centre; radius + safety_margin = " +
+                                format_number(shell) + " m): " + consequence});
+      }
     }
-  }
+  };
+  in_shell(scenario.start_position, "start.position", "the first plans cannot keep out of the shell");
   if (scenario.controller.type == ControllerKind::LinearMpc && !scenario.obstacles.empty()) {
     warnings.push_back({file, 0, "controller.type",
                         "linear_mpc plans as if there were no obstacles (SPEC: it is the controller for the "
                         "obstacle-free case); the " + std::to_string(scenario.obstacles.size()) +
                             " sphere(s) are only logged and scored: use nmpc to keep out of them"});
   }
-  for (std::size_t j = 0; j < scenario.obstacles.size(); ++j) {
-    const Sphere& sphere = scenario.obstacles[j];
-    const double distance = (scenario.target_position - sphere.center).norm();
-    const double shell = sphere.radius + scenario.safety_margin;
-    if (distance >= sphere.radius && distance < shell) {
-      warnings.push_back({file, 0, "target.position",
-                          "inside the safety shell of obstacles[" + std::to_string(j) + "] at t = 0 (" +
-                              format_number(distance) + " m from its centre; radius + safety_margin = " +
-                              format_number(shell) + " m): the controller keeps out of the shell, so it may "
-                              "stop short of the target"});
-    }
-  }
+  in_shell(scenario.target_position, "target.position",
+           "the controller keeps out of the shell, so it may stop short of the target");
   return warnings;
 }
 
