@@ -352,6 +352,15 @@ struct Range {
 constexpr Range kAnyFinite{};
 constexpr Range kPositive{0.0, kInf, true};
 constexpr Range kNonNegative{0.0, kInf, false};
+constexpr Range kCoordinate{-kMaxCoordinate, kMaxCoordinate};
+constexpr Range kLength{0.0, kMaxCoordinate, true};             // > 0
+constexpr Range kNonNegativeLength{0.0, kMaxCoordinate, false};
+constexpr Range kVelocity{-kMaxSpeed, kMaxSpeed};
+constexpr Range kSpeedScale{0.0, kMaxSpeed, true};               // > 0
+constexpr Range kAcceleration{-kMaxAcceleration, kMaxAcceleration};
+constexpr Range kAccelerationScale{0.0, kMaxAcceleration, false};  // >= 0
+constexpr Range kAngle{-3.141592653589793, 3.141592653589793};   // rad, a half turn either way
+constexpr Range kAngleScale{0.0, 3.141592653589793, true};       // rad, > 0
 
 template <class E>
 struct Choice {
@@ -627,8 +636,8 @@ class Map {
     return assign(out, key, need, [&](const Value& v) { return v.integer<Int>(low, high); });
   }
   template <int N>
-  bool vector(std::string_view key, Eigen::Matrix<double, N, 1>& out, Need need = Need::Optional) const {
-    return assign(out, key, need, [](const Value& v) { return v.vector<N>(); });
+  bool vector(std::string_view key, Eigen::Matrix<double, N, 1>& out, Range range, Need need = Need::Optional) const {
+    return assign(out, key, need, [&](const Value& v) { return v.template vector<N>(range); });
   }
   bool text(std::string_view key, std::string& out, Need need = Need::Optional) const {
     return assign(out, key, need, [](const Value& v) { return v.text(); });
@@ -765,12 +774,12 @@ bool read_timing(const Map& top, Scenario& s) {
 std::optional<Value> read_start(const Map& top, std::optional<ModelKind> model, Scenario& s) {
   const auto start = top.map("start", {"position", "velocity", "attitude"}, Need::Required);
   if (!start) return std::nullopt;
-  const bool position_ok = start->vector("position", s.start_position, Need::Required);
-  start->vector("velocity", s.start_velocity);
+  const bool position_ok = start->vector("position", s.start_position, kCoordinate, Need::Required);
+  start->vector("velocity", s.start_velocity, kVelocity);
   if (model == ModelKind::DoubleIntegrator && start->has("attitude")) {
     start->error("attitude", "double_integrator has no attitude; remove start.attitude");
   } else {
-    start->vector("attitude", s.start_attitude);
+    start->vector("attitude", s.start_attitude, kAngle);
   }
   return position_ok ? start->get("position") : std::nullopt;
 }
@@ -779,8 +788,8 @@ std::optional<Value> read_start(const Map& top, std::optional<ModelKind> model, 
 std::optional<Value> read_target(const Map& top, Scenario& s) {
   const auto target = top.map("target", {"position", "tolerance"}, Need::Required);
   if (!target) return std::nullopt;
-  const bool position_ok = target->vector("position", s.target_position, Need::Required);
-  target->number("tolerance", s.target_tolerance, kPositive);
+  const bool position_ok = target->vector("position", s.target_position, kCoordinate, Need::Required);
+  target->number("tolerance", s.target_tolerance, kLength);
   return position_ok ? target->get("position") : std::nullopt;
 }
 
@@ -802,9 +811,9 @@ std::vector<std::size_t> read_obstacles(const Map& top, Scenario& s, std::option
     const auto fields = (*items)[i].map({"center", "radius", "velocity"});
     if (!fields) continue;
     Sphere sphere;
-    bool ok = fields->vector("center", sphere.center, Need::Required);
-    ok &= fields->number("radius", sphere.radius, kPositive, Need::Required);
-    fields->vector("velocity", sphere.velocity);
+    bool ok = fields->vector("center", sphere.center, kCoordinate, Need::Required);
+    ok &= fields->number("radius", sphere.radius, kLength, Need::Required);
+    fields->vector("velocity", sphere.velocity, kVelocity);
     if (ok) {
       s.obstacles.push_back(sphere);
       file_index.push_back(i);
@@ -822,8 +831,8 @@ void read_input_bounds(const Map& controller, std::optional<ModelKind> model, Co
     return;
   }
   Eigen::Vector3d low, high;
-  const bool low_ok = bounds->vector("min", low, Need::Required);
-  const bool high_ok = bounds->vector("max", high, Need::Required);
+  const bool low_ok = bounds->vector("min", low, kAcceleration, Need::Required);
+  const bool high_ok = bounds->vector("max", high, kAcceleration, Need::Required);
   if (!low_ok || !high_ok) return;
   bool ordered = true;
   for (int i = 0; i < 3; ++i) {
@@ -905,7 +914,7 @@ void read_gnss(const Map& estimator, GnssConfig& gnss) {
   const auto fields = estimator.map("gnss", {"rate", "sigma", "outages", "glitches"});
   if (!fields) return;
   fields->number("rate", gnss.rate, Range{0.0, kMaxGnssRate, true});
-  fields->number("sigma", gnss.sigma, kPositive);
+  fields->number("sigma", gnss.sigma, kLength);
   const auto too_many = [&](std::string_view key, std::size_t count) {
     if (count <= static_cast<std::size_t>(kMaxGnssIntervals)) return false;
     fields->error(key, std::to_string(count) + " intervals; at most " + std::to_string(kMaxGnssIntervals) +
@@ -930,7 +939,7 @@ void read_gnss(const Map& estimator, GnssConfig& gnss) {
       const auto start = glitch_fields->get("start", Need::Required);
       const auto end = glitch_fields->get("end", Need::Required);
       GnssGlitch glitch;
-      const bool offset_ok = glitch_fields->vector("offset", glitch.offset, Need::Required);
+      const bool offset_ok = glitch_fields->vector("offset", glitch.offset, kCoordinate, Need::Required);
       if (!start || !end) continue;
       const auto times = read_interval(*start, *end);
       if (!times || !offset_ok) continue;
@@ -948,11 +957,11 @@ void read_estimator(const Map& top, Scenario& s) {
   // Required in the block: without it the filter would be off (the default) and the block's
   // other settings unused, without a word.
   estimator->choice("type", config.type, kEstimators, Need::Required);
-  estimator->number("process_noise", config.process_noise, kNonNegative);
+  estimator->number("process_noise", config.process_noise, kAccelerationScale);
   if (const auto initial_std = estimator->map("initial_std", {"position", "velocity", "attitude"})) {
-    initial_std->number("position", config.initial_std_position, kPositive);
-    initial_std->number("velocity", config.initial_std_velocity, kPositive);
-    initial_std->number("attitude", config.initial_std_attitude, kPositive);
+    initial_std->number("position", config.initial_std_position, kLength);
+    initial_std->number("velocity", config.initial_std_velocity, kSpeedScale);
+    initial_std->number("attitude", config.initial_std_attitude, kAngleScale);
   }
   read_gnss(*estimator, config.gnss);
 }
@@ -960,16 +969,16 @@ void read_estimator(const Map& top, Scenario& s) {
 void read_disturbance(const Map& top, Scenario& s) {
   const auto disturbance = top.map("disturbance", {"process_noise", "wind"});
   if (!disturbance) return;
-  disturbance->number("process_noise", s.disturbance.process_noise, kNonNegative);
-  disturbance->vector("wind", s.disturbance.wind);
+  disturbance->number("process_noise", s.disturbance.process_noise, kAccelerationScale);
+  disturbance->vector("wind", s.disturbance.wind, kAcceleration);
 }
 
 void read_sensing(const Map& top, Scenario& s) {
   const auto sensing = top.map("sensing", {"range", "sigma"});
   if (!sensing) return;
   SensingConfig config;
-  sensing->number("range", config.range, kPositive);
-  sensing->number("sigma", config.sigma, kNonNegative);
+  sensing->number("range", config.range, kLength);
+  sensing->number("sigma", config.sigma, kNonNegativeLength);
   s.sensing = config;
 }
 
@@ -1049,7 +1058,7 @@ Scenario read_scenario(const YAML::Node& root, IssueLog& log) {
   const auto obstacle_index = read_obstacles(top, s, obstacle_count);
   if (start_position) check_clear_of_obstacles(*start_position, s.start_position, s, obstacle_index);
   if (target_position) check_clear_of_obstacles(*target_position, s.target_position, s, obstacle_index);
-  top.number("safety_margin", s.safety_margin, kNonNegative);
+  top.number("safety_margin", s.safety_margin, kNonNegativeLength);
   const ControllerRead controller = read_controller(top, model, s);
   read_estimator(top, s);
   read_disturbance(top, s);

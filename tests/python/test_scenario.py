@@ -119,7 +119,7 @@ def test_a_dict_is_held_to_the_same_schema_and_messages_as_a_file(tmp_path):
         ({"start": {"position": [0, 8, 2]}}, "start.position", "inside obstacles[0]"),
         ({"simulation": {"seed": -1}}, "simulation.seed", "integer"),
         ({"estimator": {"gnss": {"rate": 0}}}, "estimator.gnss.rate", "(0,"),
-        ({"obstacles": [{"center": [0, 8, 2], "radius": -1}]}, "obstacles[0].radius", "> 0"),
+        ({"obstacles": [{"center": [0, 8, 2], "radius": -1}]}, "obstacles[0].radius", "(0, 1000000]"),
         ({"controler": {}}, "controler", "did you mean 'controller'"),
         ({"safety_margin": {1, 2}}, "safety_margin", "quoted text"),  # a set: not a number
     ],

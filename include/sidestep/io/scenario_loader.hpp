@@ -49,6 +49,12 @@ inline constexpr int kMaxGnssIntervals = 1000;        ///< entries of gnss.outag
 // Magnitudes that keep time arithmetic exact enough and every cast in range
 // (t * rate as a 64-bit epoch index: at most 1e9 s * 1e6 Hz = 1e15).
 inline constexpr double kMaxDt = 1000.0;      ///< s, dt (the seeds use 0.05 and 0.2)
+// Physical magnitudes, so that no allowed value overflows the simulation (a start at 1e300 m
+// made every distance infinite, a wind of 1e200 m/s^2 every state): far beyond any flight,
+// far below where double arithmetic breaks.
+inline constexpr double kMaxCoordinate = 1e6;    ///< m: positions, centres, offsets, lengths (radius, sigma, ...)
+inline constexpr double kMaxSpeed = 1e3;         ///< m/s: start and sphere velocities, initial_std.velocity
+inline constexpr double kMaxAcceleration = 1e3;  ///< m/s^2: wind, process noise, input bounds
 inline constexpr double kMaxGnssRate = 1e6;   ///< Hz, estimator.gnss.rate
 
 }  // namespace scenario_limits
