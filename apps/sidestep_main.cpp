@@ -324,18 +324,17 @@ int command_run(std::vector<std::string> files, const std::string& out_dir,
   return strict && !all_good ? kExitRunFailed : kExitOk;
 }
 
-// A run folder holds summary.json; a folder without one stands for the run folders in it.
+// A run folder (sidestep::is_run_folder) is itself; another folder stands for the run folders in it.
 std::vector<fs::path> expand_run_dirs(const std::vector<std::string>& args) {
   std::vector<fs::path> dirs;
   for (const std::string& arg : args) {
     const fs::path dir(arg);
     std::error_code ec;
-    if (fs::is_directory(dir, ec) && !fs::exists(dir / "summary.json", ec)) {
+    if (fs::is_directory(dir, ec) && !sidestep::is_run_folder(dir)) {
       std::vector<fs::path> children;
       for (const fs::directory_entry& entry : fs::directory_iterator(dir, ec)) {
         const std::string name = entry.path().filename().string();
-        if (entry.is_directory() && !name.starts_with(".") &&
-            fs::exists(entry.path() / "summary.json")) {
+        if (!name.starts_with(".") && sidestep::is_run_folder(entry.path())) {
           children.push_back(entry.path());
         }
       }

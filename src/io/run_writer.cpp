@@ -311,6 +311,11 @@ std::string scenario_json(const Scenario& s) {
   return j.dump(2) + "\n";
 }
 
+bool is_run_folder(const std::filesystem::path& dir) {
+  std::error_code ec;
+  return std::filesystem::is_directory(dir, ec) && std::filesystem::is_regular_file(dir / "summary.json", ec);
+}
+
 void check_run_destination(const std::filesystem::path& out_dir, const std::string& name) {
   namespace fs = std::filesystem;
   std::error_code ec;
@@ -322,9 +327,8 @@ void check_run_destination(const std::filesystem::path& out_dir, const std::stri
   const fs::path destination = out_dir / name;
   const fs::file_status status = fs::symlink_status(destination, ec);
   if (!fs::exists(status)) return;
-  const bool run_folder = fs::is_directory(status) &&
-                          fs::is_regular_file(fs::symlink_status(destination / "summary.json", ec));
-  if (run_folder || (fs::is_directory(status) && fs::is_empty(destination, ec) && !ec)) return;
+  // fs::is_directory(status): the path itself, not a symbolic link to a folder.
+  if (fs::is_directory(status) && (is_run_folder(destination) || (fs::is_empty(destination, ec) && !ec))) return;
   const char* what = fs::is_directory(status) ? "a folder without summary.json"
                      : fs::is_symlink(status) ? "a symbolic link"
                                               : "a file";

@@ -25,6 +25,10 @@ std::string horizon_csv(const RunLog& log);
 /// other readers of a run folder need without the YAML file: radii, bounds, limits).
 std::string scenario_json(const Scenario& scenario);
 
+/// Whether `dir` is a run folder: a folder holding a summary.json file (what `report` reads
+/// and what a run may replace).
+bool is_run_folder(const std::filesystem::path& dir);
+
 /// Throws std::runtime_error naming the path when a run named `name` cannot be written into
 /// `out_dir`: out_dir exists and is not a folder, or out_dir/<name> exists and is not a run
 /// folder (a folder holding a summary.json file). A run replaces only an earlier run's folder;
