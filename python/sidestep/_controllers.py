@@ -29,7 +29,7 @@ class ControlStep:
     """What one controller step returned."""
 
     u: np.ndarray  #: (3,) float64, the input to apply from t to t + ts
-    status: str  #: the solver's status word: converged, max_iterations, time_limit, fallback, ...
+    status: str  #: the solver's status word: converged, max_iterations, max_rounds, stalled, time_limit, fallback, ...
     iterations: int  #: solver iterations of this step
     constraint_violation: float  #: largest obstacle-constraint violation of the plan (m^2)
     predicted_positions: np.ndarray  #: (N + 1, 3) float64, p_0 .. p_N of the plan (m)

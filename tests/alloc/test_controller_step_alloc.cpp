@@ -130,7 +130,7 @@ struct LoopReport {
   int inputs_out_of_bounds = 0;
   int non_finite_inputs = 0;
   long long iterations = 0;
-  std::array<int, 6> status_counts{};  // by SolverStatus
+  std::array<int, kSolverStatusCount> status_counts{};  // by SolverStatus
   double initial_distance = 0.0;       // m, to the target
   double final_distance = 0.0;         // m
   double min_clearance = std::numeric_limits<double>::infinity();  // m, true position to surface

@@ -185,7 +185,7 @@ TEST(NmpcInfeasibleStart, AStepWithNoSolutionLeavesNothingToTheNextStepButItsPla
   Nmpc<ThrustAttitude> nmpc(ThrustAttitude{}, p);
   const std::vector<Sphere> deep{sphere_below(0.1)};
   const ControlCommand stuck = nmpc.step(at_rest(), 0.0, kTarget, deep);
-  ASSERT_EQ(stuck.status, SolverStatus::MaxIterations);
+  ASSERT_EQ(stuck.status, SolverStatus::MaxRounds) << "its 50 ALM rounds used up";
   ASSERT_EQ(stuck.fallback, FallbackKind::None) << "the solver's plan is kept";
   ASSERT_GT(stuck.constraint_violation, 0.1) << "no plan keeps out";
   ASSERT_EQ(nmpc.last_stats().penalty, p.alm.max_penalty) << "the penalty grew to its cap";

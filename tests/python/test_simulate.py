@@ -103,7 +103,8 @@ def test_trajectory_arrays_have_one_value_per_step_and_the_right_dtypes(static_s
             assert column.dtype == np.float64, name
     tr = result.trajectory
     np.testing.assert_allclose(tr["t"], np.arange(steps) * static_scenario.dt, rtol=0, atol=1e-12)
-    assert set(tr["status"]) <= {"converged", "max_iterations", "time_limit", "not_finite", "infeasible", "fallback"}
+    assert set(tr["status"]) <= {"converged", "max_iterations", "max_rounds", "stalled", "time_limit",
+                                 "not_finite", "infeasible", "fallback"}
     # With an EKF every step has an estimate; with GNSS at 20 Hz = 1/dt every step has a fix.
     assert np.all(np.isfinite(tr["est_px"])) and np.all(np.isfinite(tr["gnss_px"]))
     assert np.all(tr["est_std_px"] > 0)

@@ -330,7 +330,7 @@ TEST(Alm, HonoursOuterAndInnerBudgetsAndTimeLimit) {
     AlmSolver<DistanceProblem> solver(p, params);
     Eigen::VectorXd z = p.target;
     const AlmStats stats = solver.solve(p, z);
-    EXPECT_EQ(stats.status, SolverStatus::MaxIterations);
+    EXPECT_EQ(stats.status, SolverStatus::MaxRounds);  // not the inner budget's word
     EXPECT_EQ(stats.outer_iterations, 1);
     EXPECT_TRUE((z.array() >= p.lo.array()).all() && (z.array() <= p.hi.array()).all());
   }

@@ -502,6 +502,29 @@ struct AscentNewtonModel : DistanceToTarget {
 };
 static_assert(GaussNewtonProblem<AscentNewtonModel>);
 
+// Below the rounding floor: with a tolerance of 0 the residual cannot reach it, and the solve
+// ends when the model's step changes psi by less than its rounding error. That is Stalled,
+// well inside the budget, at a residual that is rounding (not the budget's MaxIterations,
+// which is what it used to say, nor a failure). With all weights non-zero the minimiser has
+// free inputs (with the seed's, a plan that saturates every input has an exactly zero
+// residual and converges).
+TEST(GaussNewton, NoDescentLeftInFloatingPointIsStalledNotTheBudget) {
+  std::mt19937 rng(5);
+  const Eigen::VectorXd y(0);
+  for (int trial = 0; trial < 6; ++trial) {
+    Problem problem = make_problem(false, 0);
+    random_case(rng, problem);
+    Solver solver(kHorizon);
+    Eigen::VectorXd z = hover_plan(problem);
+    const PanocStats stats = solver.solve(problem, y, 1.0, z, PanocLimits{0.0, 500, 10.0});
+    SCOPED_TRACE("trial " + std::to_string(trial));
+    EXPECT_EQ(stats.status, SolverStatus::Stalled);
+    EXPECT_LT(stats.iterations, 200);
+    EXPECT_GT(stats.residual, 0.0);
+    EXPECT_LE(projected_gradient_residual(problem, z), 1e-7);
+  }
+}
+
 // A Newton QP that converged (convex on its faces) but whose step does not descend is
 // retried with Gauss-Newton's model at the same iterate, not taken for the rounding floor:
 // the solve reaches the minimiser instead of stopping at the start with MaxIterations.

@@ -129,7 +129,10 @@ inline void validate(const AlmParams& params) {
 
 struct AlmStats {
   /// Converged: inner residual <= tolerance and violation <= constraint_tolerance.
-  /// MaxIterations: outer or inner budget used up. TimeLimit: clock. NotFinite: psi, its
+  /// MaxIterations: the inner iteration budget used up. MaxRounds: the outer rounds used up
+  /// with a constraint still violated beyond its tolerance (or the inner residual above
+  /// tolerance). Stalled: the inner solver ended at its rounding floor (Gauss-Newton).
+  /// TimeLimit: clock. NotFinite: psi, its
   /// gradient or c became NaN/Inf (z is the inner solver's last finite iterate).
   /// Infeasible: lo > hi somewhere, or z.size() != n.
   SolverStatus status = SolverStatus::MaxIterations;
@@ -383,7 +386,7 @@ AlmStats AlmSolver<P>::solve(const P& problem, VectorRef z) {
     previous_violation = stats.constraint_violation;
     inner_tolerance = std::max(params_.tolerance, params_.inner_tolerance_factor * inner_tolerance);
   }
-  return finish(SolverStatus::MaxIterations);
+  return finish(SolverStatus::MaxRounds);
 }
 
 }  // namespace sidestep

@@ -46,7 +46,7 @@
 // grow, by 10 at once, on Newton's model again. The same holds when the QP of Newton's
 // model converged (convex on every face it visited) but its step does not descend, which an
 // indefinite model allows along a step that crosses faces (seen on the seed's static replay:
-// the solver had stopped there with MaxIterations, taking it for the rounding floor); that
+// the solver had stopped there, taking it for the rounding floor); that
 // retry never takes the interior start below. (Either model switch rewrites the model at z
 // from the problem's stored linearisation, which the trials' cost evaluations leave alone:
 // the GaussNewtonProblem contract.) Why: the exact model is indefinite at many
@@ -87,8 +87,10 @@
 // 18:05 UTC figures precede that commit.)
 //
 // Stopping: ||u - P(u - grad psi)||_inf <= tolerance (the projected-gradient residual, the
-// KKT stationarity residual of the box-constrained problem), the iteration budget or the
-// clock. Statistics are returned in a PanocStats (iterations, residual, cost, elapsed,
+// KKT stationarity residual of the box-constrained problem), the iteration budget
+// (MaxIterations), the clock (TimeLimit), or a step whose slope g'd is within the rounding
+// error of psi while the residual is above tolerance (Stalled: no descent is left in
+// floating point, and more iterations would not change z). Statistics are returned in a PanocStats (iterations, residual, cost, elapsed,
 // cost_evaluations, gradient_evaluations), so that the ALM treats both inner solvers alike.
 //
 // Header-only. Workspaces are sized in the constructor; solve() allocates nothing and
@@ -309,7 +311,7 @@ class GaussNewtonSolver {
           continue;
         }
         // No descent left in floating point: the residual's rounding floor.
-        return finish(SolverStatus::MaxIterations);
+        return finish(SolverStatus::Stalled);
       }
       const double psi_trial = problem.augmented_cost(trial_, y, rho);
       ++stats.cost_evaluations;
