@@ -1,7 +1,13 @@
 """The simulator's controllers and filter, one step at a time, for the user's own loop.
 
 Each class wraps the C++ object the simulator itself uses (the controller comes from the same
-factory), so a loop written in Python with them flies exactly as ``simulate`` does.
+factory, with the scenario's horizon, weights, bounds and solver settings). A loop written in
+Python with them flies as ``simulate`` does when the scenario has ``guidance: {type: none}``:
+with the default route guidance the simulator hands the NMPC one reference per stage along
+the planned route, and ``Nmpc.step`` gets what the caller passes as ``target`` (a (3,)
+target, or per-stage references of the caller's own).
+
+A controller or filter object may be shared between threads: its calls take turns.
 """
 
 from __future__ import annotations
@@ -39,35 +45,70 @@ class ControlStep:
         return self.status == "converged"
 
 
+_SPHERE_KEYS = ("center", "radius", "velocity")
+
+
+def _sphere_row(sphere: Mapping[str, Any], index: int) -> list[float]:
+    where = f"obstacles[{index}]"
+    unknown = sorted(str(key) for key in sphere if key not in _SPHERE_KEYS)
+    if unknown:
+        raise ValueError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(_SPHERE_KEYS)})")
+    for key in ("center", "radius"):
+        if key not in sphere:
+            raise ValueError(f"{where}: {key} is missing")
+    radius = sphere["radius"]
+    if isinstance(radius, (bool, str, bytes)) or np.ndim(radius) != 0:
+        raise ValueError(f"{where}.radius must be a number, got {radius!r}")
+    center = _vector(sphere["center"], 3, f"{where}.center")
+    velocity = _vector(sphere.get("velocity", (0.0, 0.0, 0.0)), 3, f"{where}.velocity")
+    return [*center, float(radius), *velocity]
+
+
 def _obstacle_rows(obstacles: ObstaclesLike) -> np.ndarray:
     if obstacles is None:
         return np.zeros((0, 7))
-    if isinstance(obstacles, np.ndarray) or (
-        isinstance(obstacles, (list, tuple)) and obstacles and not isinstance(obstacles[0], Mapping)
-    ):
+    if not isinstance(obstacles, np.ndarray):
+        if isinstance(obstacles, Mapping) or not isinstance(obstacles, Iterable):
+            raise ValueError("obstacles must be an (M, 4) or (M, 7) array or a list of sphere mappings")
+        obstacles = list(obstacles)  # a generator is read once
+        if obstacles and any(isinstance(sphere, Mapping) for sphere in obstacles):
+            for index, sphere in enumerate(obstacles):
+                if not isinstance(sphere, Mapping):
+                    raise ValueError(f"obstacles[{index}] must be a mapping with center, radius, velocity")
+            rows = [_sphere_row(sphere, index) for index, sphere in enumerate(obstacles)]
+            return np.asarray(rows, dtype=np.float64).reshape(-1, 7)
+    try:
         rows = np.asarray(obstacles, dtype=np.float64)
-        if rows.ndim == 1 and rows.size == 0:
-            return np.zeros((0, 7))
-        if rows.ndim != 2 or rows.shape[1] not in (4, 7):
-            raise ValueError(f"obstacles must be (M, 4) or (M, 7), got shape {rows.shape}")
-        if rows.shape[1] == 4:
-            rows = np.hstack([rows, np.zeros((rows.shape[0], 3))])
-        return np.ascontiguousarray(rows)
-    out = []
-    for index, sphere in enumerate(obstacles):
-        if not isinstance(sphere, Mapping):
-            raise ValueError(f"obstacles[{index}] must be a mapping with center, radius, velocity")
-        center = np.asarray(sphere["center"], dtype=np.float64).reshape(3)
-        velocity = np.asarray(sphere.get("velocity", (0.0, 0.0, 0.0)), dtype=np.float64).reshape(3)
-        out.append([*center, float(sphere["radius"]), *velocity])
-    return np.asarray(out, dtype=np.float64).reshape(-1, 7)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"obstacles must be an (M, 4) or (M, 7) array of numbers: {error}") from None
+    if rows.ndim == 1 and rows.size == 0:
+        return np.zeros((0, 7))
+    if rows.ndim != 2 or rows.shape[1] not in (4, 7):
+        raise ValueError(f"obstacles must be (M, 4) or (M, 7), got shape {rows.shape}")
+    if rows.shape[1] == 4:
+        rows = np.hstack([rows, np.zeros((rows.shape[0], 3))])
+    return np.ascontiguousarray(rows)
 
 
 def _vector(value: Any, size: int, what: str) -> np.ndarray:
-    array = np.asarray(value, dtype=np.float64)
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be {size} numbers, got {value!r}") from None
     if array.shape != (size,):
         raise ValueError(f"{what} must have shape ({size},), got {array.shape}")
     return array
+
+
+def _count(value: Any, what: str, low: int, high: int) -> int:
+    """An integer in [low, high] (an int or numpy integer; not a bool, float or string)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= high:
+        raise ValueError(f"{what} must be an integer in [{low}, {high}], got {value!r}")
+    return int(value)
+
+
+#: The loader's limit on a scenario's spheres (io/scenario_loader.hpp kMaxObstacles).
+MAX_OBSTACLES = 1000
 
 
 class _Controller:
@@ -80,7 +121,11 @@ class _Controller:
                 f"scenario {self.scenario.name!r} has controller.type {self.scenario.controller_type}; "
                 f"{type(self).__name__} needs {self._expected_type}"
             )
-        capacity = self.scenario.obstacle_count if max_obstacles is None else int(max_obstacles)
+        capacity = (
+            self.scenario.obstacle_count
+            if max_obstacles is None
+            else _count(max_obstacles, "max_obstacles", 0, MAX_OBSTACLES)
+        )
         if self.scenario.model == "thrust_attitude":
             self._impl = _core.ControllerThrustAttitude(self.scenario._core, capacity)
             self.nx = 8
@@ -105,7 +150,10 @@ class _Controller:
 
     def _step(self, x: Any, t: float, target: Any, obstacles: ObstaclesLike) -> ControlStep:
         state = _vector(x, self.nx, "x")
-        references = np.ascontiguousarray(np.asarray(target, dtype=np.float64))
+        try:
+            references = np.ascontiguousarray(np.asarray(target, dtype=np.float64))
+        except (TypeError, ValueError):
+            raise ValueError(f"target must be a 3-vector or an (N+1, 3) array, got {target!r}") from None
         u, status, iterations, violation, predicted = self._impl.step(
             state, float(t), references, _obstacle_rows(obstacles)
         )
@@ -134,6 +182,8 @@ class Nmpc(_Controller):
         shape (N + 1, 3). ``obstacles``: the spheres to keep out of (each inflated by the
         scenario's safety margin), centres given at t = 0 and moving at their velocity.
         Warm-starts from the previous step. Never raises for a bad solve: see ``status``.
+        Raises ValueError for bad arguments: a wrong shape, a value that is not finite, a
+        radius not > 0, an unknown key in a sphere mapping.
         """
         return self._step(x, t, target, obstacles)
 
@@ -166,7 +216,8 @@ class EkfStep:
     position_std: np.ndarray  #: (3,) float64, 1-sigma of each position axis (m)
     wind: np.ndarray  #: (3,) float64, the estimated unknown acceleration (m/s^2)
     #: no_fix (no GNSS this step), accepted, rejected (NIS above the gate), reset (position
-    #: reset to the fix after a long rejection) or invalid (a non-finite fix, ignored)
+    #: reset to the fix after a long rejection) or invalid (a non-finite fix, or a
+    #: covariance no longer positive definite: the fix is ignored)
     status: str
     nis: float  #: the fix's normalised innovation squared, NaN without one
     innovation: np.ndarray  #: (3,) z - p_predicted (m), zero without a fix
@@ -176,8 +227,10 @@ class Ekf:
     """The extended Kalman filter on GNSS position fixes, for ``thrust_attitude`` (8 states)
     or ``double_integrator`` (6 states), with optional wind states.
 
-    Every keyword is a field of the C++ ``EkfParams`` (same defaults). ``integrator`` defaults to
-    the simulator's choice: ``exact`` for the double integrator, ``rk4`` for thrust_attitude.
+    The keywords but ``integrator`` and ``gnss_sigma`` are fields of the C++ ``EkfParams``
+    (same defaults); ``gnss_sigma`` is the default per-axis std of a fix (:meth:`update`).
+    ``integrator`` defaults to the simulator's choice: ``exact`` for the double integrator,
+    ``rk4`` for thrust_attitude.
     :meth:`from_scenario` makes the filter the simulator runs for a scenario.
     The filter starts at x = 0 with its initial covariance: call :meth:`reset` first.
     """
@@ -200,6 +253,18 @@ class Ekf:
         wind_process_noise: float = 0.01,
         initial_std_wind: float = 0.5,
     ):
+        numbers = {
+            "dt": dt, "gnss_sigma": gnss_sigma, "process_noise": process_noise,
+            "attitude_process_noise": attitude_process_noise, "initial_std_position": initial_std_position,
+            "initial_std_velocity": initial_std_velocity, "initial_std_attitude": initial_std_attitude,
+            "nis_gate": nis_gate, "reset_after": reset_after, "wind_process_noise": wind_process_noise,
+            "initial_std_wind": initial_std_wind,
+        }
+        for name, value in numbers.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise ValueError(f"{name} must be a number, got {value!r}")
+        if not isinstance(estimate_wind, (bool, np.bool_)):
+            raise ValueError(f"estimate_wind must be True or False, got {estimate_wind!r}")
         params = _core.EkfParams()
         params.process_noise = process_noise
         params.attitude_process_noise = attitude_process_noise
@@ -262,7 +327,7 @@ class Ekf:
     def update(self, position: Any, sigma: float | None = None) -> EkfStep:
         """Fuse a GNSS position fix (3,) (m) taken now, with per-axis std ``sigma`` (default
         ``gnss_sigma``)."""
-        fix = np.asarray(position, dtype=np.float64).reshape(3)
+        fix = _vector(position, 3, "position")
         accepted, reset, nis, innovation = self._impl.update(
             fix, self.gnss_sigma if sigma is None else float(sigma), True
         )

@@ -6,13 +6,16 @@
 // issues come back as a list, and sidestep.ScenarioError is raised in Python), and as
 // ValueError (std::invalid_argument) for bad arguments to a controller or filter.
 
+#include <Eigen/Cholesky>
 #include <pybind11/eigen.h>
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <cmath>
 #include <cstdint>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <span>
 #include <stdexcept>
@@ -213,6 +216,16 @@ py::tuple run_simulation(const Scenario& scenario, std::optional<std::uint64_t> 
 // ---------------------------------------------------------------------------------------
 // Controllers: exactly the simulator's (sim/controller_factory.hpp)
 
+/// "(3,)", "(2, 7)": an array's shape as numpy prints it.
+std::string shape_text(const py::array& a) {
+  std::string out = "(";
+  for (py::ssize_t i = 0; i < a.ndim(); ++i) {
+    if (i > 0) out += ", ";
+    out += std::to_string(a.shape(i));
+  }
+  return out + (a.ndim() == 1 ? ",)" : ")");
+}
+
 template <class Model>
 class ControllerHandle {
  public:
@@ -230,7 +243,9 @@ class ControllerHandle {
   }
 
   /// references: (3,) one target, or (N+1, 3) one per stage; obstacles: (M, 7) rows
-  /// [cx, cy, cz, r, wx, wy, wz] (centre at t = 0, radius, velocity).
+  /// [cx, cy, cz, r, wx, wy, wz] (centre at t = 0, radius, velocity). Every value must be
+  /// finite and every radius > 0 (ValueError otherwise: the controller would turn them into a
+  /// fallback plan, or a negative radius into a sphere of |r + margin|).
   py::tuple step(const Eigen::VectorXd& x, double t,
                  const py::array_t<double, py::array::c_style | py::array::forcecast>& references,
                  const py::array_t<double, py::array::c_style | py::array::forcecast>& obstacles) {
@@ -238,14 +253,23 @@ class ControllerHandle {
       throw std::invalid_argument("x must have " + std::to_string(Model::kNx) + " entries, got " +
                                   std::to_string(x.size()));
     }
+    for (Eigen::Index i = 0; i < x.size(); ++i) {
+      if (!std::isfinite(x(i))) throw std::invalid_argument("x[" + std::to_string(i) + "] is not finite");
+    }
+    if (!std::isfinite(t)) throw std::invalid_argument("t is not finite");
     const bool single_target = references.ndim() == 1 && references.shape(0) == 3;
     const bool per_stage = references.ndim() == 2 && references.shape(0) == horizon_ + 1 && references.shape(1) == 3;
     if (!single_target && !per_stage) {
       throw std::invalid_argument("target must be a 3-vector or an (N+1, 3) = (" + std::to_string(horizon_ + 1) +
-                                  ", 3) array of per-stage references");
+                                  ", 3) array of per-stage references, got shape " + shape_text(references));
+    }
+    const double* reference_values = references.data();
+    for (py::ssize_t i = 0; i < references.size(); ++i) {
+      if (!std::isfinite(reference_values[i])) throw std::invalid_argument("target is not finite");
     }
     if (obstacles.ndim() != 2 || obstacles.shape(1) != 7) {
-      throw std::invalid_argument("obstacles must be an (M, 7) array [cx, cy, cz, r, wx, wy, wz]");
+      throw std::invalid_argument("obstacles must be an (M, 7) array [cx, cy, cz, r, wx, wy, wz], got shape " +
+                                  shape_text(obstacles));
     }
     const auto count = static_cast<std::size_t>(obstacles.shape(0));
     if (count > spheres_.size()) {
@@ -253,6 +277,26 @@ class ControllerHandle {
                                   std::to_string(spheres_.size()) + " (max_obstacles)");
     }
     const auto rows = obstacles.unchecked<2>();
+    for (std::size_t j = 0; j < count; ++j) {
+      const auto r = static_cast<py::ssize_t>(j);
+      for (py::ssize_t column = 0; column < 7; ++column) {
+        if (!std::isfinite(rows(r, column))) {
+          throw std::invalid_argument("obstacles[" + std::to_string(j) + "] is not finite");
+        }
+      }
+      if (!(rows(r, 3) > 0.0)) {
+        throw std::invalid_argument("obstacles[" + std::to_string(j) + "]: radius must be > 0, got " +
+                                    py::repr(py::float_(rows(r, 3))).cast<std::string>());
+      }
+    }
+    // Another Python thread may be inside step() with the GIL released: the controller, its
+    // warm start and the buffers below are this object's alone. The lock is taken with the GIL
+    // released (a thread holding it waits for the GIL at the end of its solve).
+    std::unique_lock<std::mutex> lock(mutex_, std::defer_lock);
+    {
+      py::gil_scoped_release release;
+      lock.lock();
+    }
     for (std::size_t j = 0; j < count; ++j) {
       const auto r = static_cast<py::ssize_t>(j);
       Sphere& sphere = spheres_[j];
@@ -290,12 +334,25 @@ class ControllerHandle {
                           command.constraint_violation, predicted);
   }
 
-  void reset() { controller_->reset(); }
-  void set_external_acceleration(const Eigen::Vector3d& a) { controller_->set_external_acceleration(a); }
+  void reset() {
+    const std::unique_lock<std::mutex> lock = locked();
+    controller_->reset();
+  }
+  void set_external_acceleration(const Eigen::Vector3d& a) {
+    const std::unique_lock<std::mutex> lock = locked();
+    controller_->set_external_acceleration(a);
+  }
   int horizon() const { return horizon_; }
   int capacity() const { return static_cast<int>(spheres_.size()); }
 
  private:
+  /// This object's lock, taken with the GIL released (see step()).
+  std::unique_lock<std::mutex> locked() {
+    py::gil_scoped_release release;
+    return std::unique_lock<std::mutex>(mutex_);
+  }
+
+  std::mutex mutex_;
   int horizon_;
   std::unique_ptr<Controller<Model>> controller_;
   std::vector<Sphere> spheres_;               // capacity
@@ -358,16 +415,30 @@ class EkfHandle {
       throw std::invalid_argument("covariance must be " + std::to_string(Model::kNx) + " x " +
                                   std::to_string(Model::kNx));
     }
-    ekf_.reset(x, typename Model::StateMatrix(*p0), time);
+    const typename Model::StateMatrix p(*p0);
+    if (!p.allFinite()) throw std::invalid_argument("covariance is not finite");
+    if ((p - p.transpose()).cwiseAbs().maxCoeff() > 1e-9 * p.cwiseAbs().maxCoeff()) {
+      throw std::invalid_argument("covariance must be symmetric");
+    }
+    if (Eigen::LLT<typename Model::StateMatrix>(p).info() != Eigen::Success) {
+      throw std::invalid_argument("covariance must be positive definite");
+    }
+    ekf_.reset(x, p, time);
   }
 
   void predict(const Eigen::VectorXd& u) {
     if (u.size() != Model::kNu) throw std::invalid_argument("u must have " + std::to_string(Model::kNu) + " entries");
+    if (!u.allFinite()) throw std::invalid_argument("u is not finite");
     ekf_.predict(Input(u));
   }
 
-  /// (accepted, reset, nis (NaN when not computed), innovation (3,))
+  /// (accepted, reset, nis (NaN when not computed), innovation (3,)). A non-finite position
+  /// is a bad fix, which the filter ignores (as the simulator's glitches); a sigma that is
+  /// not finite and > 0 is a bad argument.
   py::tuple update(const Eigen::Vector3d& position, double sigma, bool valid) {
+    if (!(sigma > 0.0) || !std::isfinite(sigma)) {
+      throw std::invalid_argument("sigma must be finite and > 0, got " + py::repr(py::float_(sigma)).cast<std::string>());
+    }
     GnssFix fix;
     fix.time = ekf_.time();
     fix.position = position;
@@ -394,6 +465,7 @@ class EkfHandle {
       throw std::invalid_argument(std::string(what) + " must have " + std::to_string(Model::kNx) + " entries, got " +
                                   std::to_string(x.size()));
     }
+    if (!x.allFinite()) throw std::invalid_argument(std::string(what) + " is not finite");
     return State(x);
   }
 

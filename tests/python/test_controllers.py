@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -82,6 +85,68 @@ def test_obstacle_forms_agree_and_bad_arguments_raise(static_scenario):
         sidestep.LinearMpc(scenario)
     with pytest.raises(ValueError, match="needs nmpc"):
         sidestep.Nmpc(SCENARIOS / "linear-free.yaml")
+
+
+def test_bad_values_and_sphere_mappings_raise_with_what_is_wrong(static_scenario):
+    scenario = static_scenario.replace({"name": "values", "estimator": {"type": "none"}})
+    x = np.array([0.0, -2.0, 1.0, 0.2, 0.2, 0.1, 0.0, 0.0])
+    nmpc = sidestep.Nmpc(scenario, max_obstacles=2)
+    cases = [
+        # A negative radius used to fly as a sphere of |r + margin|; NaN gave a silent fallback.
+        (dict(obstacles=[[0, 0.5, 1, -5, 0, 0, 0]]), r"obstacles\[0\]: radius must be > 0, got -5"),
+        (dict(obstacles=[[0, 8, 2, 2], [0, 8, np.nan, 2]]), r"obstacles\[1\] is not finite"),
+        (dict(x=np.where(np.arange(8) == 3, np.nan, x)), r"x\[3\] is not finite"),
+        (dict(t=np.inf), "t is not finite"),
+        (dict(target=[2, np.nan, 5]), "target is not finite"),
+        (dict(target=np.zeros((4, 3))), r"got shape \(4, 3\)"),
+        (dict(target="abc"), "target must be"),
+        # A misspelt key used to leave the sphere static.
+        (dict(obstacles=[{"center": [0, 6, 1], "radius": 2, "velocty": [0, -10, 0]}]),
+         r"obstacles\[0\]: unknown key 'velocty'"),
+        (dict(obstacles=[{"center": [0, 6, 1]}]), r"obstacles\[0\]: radius is missing"),
+        (dict(obstacles=[{"center": [0, 6], "radius": 1}]), r"obstacles\[0\].center must have shape \(3,\)"),
+        (dict(obstacles=[{"center": [0, 6, 1], "radius": "2"}]), r"obstacles\[0\].radius must be a number"),
+        (dict(obstacles=[{"center": [0, 6, 1], "radius": 1}, [0, 6, 1, 1]]), r"obstacles\[1\] must be a mapping"),
+    ]
+    for change, message in cases:
+        arguments = dict(x=x, t=0.0, target=[2, 10, 5], obstacles=None) | change
+        with pytest.raises(ValueError, match=message):
+            nmpc.step(**arguments)
+    # After the refusals the controller still plans, and rows from a generator are read once.
+    rows = [[0, 8, 2, 2.0], [4, 4, 4, 0.5]]
+    from_list = sidestep.Nmpc(scenario, max_obstacles=2).step(x, 0.0, [2, 10, 5], rows)
+    from_generator = sidestep.Nmpc(scenario, max_obstacles=2).step(x, 0.0, [2, 10, 5], (r for r in rows))
+    np.testing.assert_array_equal(from_list.u, from_generator.u)
+    assert np.all(np.isfinite(nmpc.step(x, 0.0, [2, 10, 5], rows).u))
+    for bad in (2.7, True, "3", -1, 10**7):
+        with pytest.raises(ValueError, match="max_obstacles must be an integer in"):
+            sidestep.Nmpc(scenario, max_obstacles=bad)
+
+
+def test_one_controller_shared_by_threads_takes_turns(tmp_path):
+    # Two threads stepping one Nmpc used to corrupt the heap (its solve runs without the GIL):
+    # run in a child process, so that a crash fails this test instead of ending pytest.
+    script = f"""
+import threading, numpy as np, sidestep
+s = sidestep.load_scenario({str(SCENARIOS / "static-obstacle.yaml")!r})
+m = sidestep.Nmpc(s)
+x0 = np.array([0, -2, 1, 0.2, 0.2, 0.1, 1.0, 0.5])
+bad = []
+def work(k):
+    for i in range(150):
+        step = m.step(x0, 0.05 * i, [2, 10, 5], [[0, 8, 2, 2, 0, 0, 0]] if (i + k) % 2 else None)
+        if not np.all(np.isfinite(step.u)) or step.predicted_positions.shape != (m.horizon + 1, 3):
+            bad.append(i)
+        if i % 50 == 0:
+            m.reset()
+threads = [threading.Thread(target=work, args=(k,)) for k in range(3)]
+[t.start() for t in threads]
+[t.join() for t in threads]
+print("bad", len(bad))
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["bad", "0"]
 
 
 def test_linear_mpc_replays_the_simulator_and_honours_its_bounds():
@@ -185,3 +250,30 @@ def test_ekf_rejects_a_glitch_then_resets_to_gnss_after_five_seconds(static_scen
         ekf.step(np.zeros(2))
     with pytest.raises(ValueError):
         sidestep.Ekf("thrust_attitude", integrator="exact")
+
+
+def test_ekf_refuses_bad_arguments_instead_of_dropping_fixes_or_storing_them():
+    ekf = sidestep.Ekf("double_integrator", 0.1)
+    ekf.reset(np.zeros(6))
+    for sigma in (0.0, -1.0, np.nan, np.inf):  # a sigma of 0 used to drop the fix as "invalid"
+        with pytest.raises(ValueError, match="sigma must be finite and > 0"):
+            ekf.update(np.zeros(3), sigma=sigma)
+    with pytest.raises(ValueError, match="position must have shape"):
+        ekf.update([0.0, 0.0])
+    assert ekf.update([np.nan, 0.0, 0.0]).status == "invalid"  # a bad fix is data, not an error
+    asymmetric = np.eye(6)
+    asymmetric[0, 1] = 1.0
+    for covariance, message in ((-np.eye(6), "positive definite"), (np.full((6, 6), np.nan), "not finite"),
+                                (asymmetric, "symmetric")):
+        with pytest.raises(ValueError, match=message):
+            ekf.reset(np.zeros(6), covariance=covariance)
+    with pytest.raises(ValueError, match="x0 is not finite"):
+        ekf.reset(np.full(6, np.nan))
+    with pytest.raises(ValueError, match="u is not finite"):
+        ekf.predict([np.nan, 0.0, 0.0])
+    for keyword in ({"process_noise": "0.1"}, {"dt": "0.05"}, {"nis_gate": None}, {"estimate_wind": 1}):
+        with pytest.raises(ValueError, match="must be"):
+            sidestep.Ekf("double_integrator", **({"dt": 0.1} | keyword))
+    # The refusals left the filter as it was: it still fuses a good fix.
+    ekf.reset(np.zeros(6), covariance=np.eye(6))
+    assert ekf.update([0.1, 0.0, 0.0]).status == "accepted"
