@@ -66,8 +66,10 @@ def _spread(value: Spread | None, name: str) -> np.ndarray | None:
 
 
 def _pair(value: Sequence[float], name: str, low: float, integer: bool = False) -> tuple:
-    if len(value) != 2:
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)) or len(value) != 2:
         raise ValueError(f"{name} must be (min, max), got {value!r}")
+    if integer and any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) for v in value):
+        raise ValueError(f"{name} must be two integers (min, max), got {value!r}")
     a, b = (int(v) for v in value) if integer else (float(v) for v in value)
     if not (math.isfinite(a) and math.isfinite(b)) or a < low or a > b:
         raise ValueError(f"{name} must be (min, max) with {low} <= min <= max, got {value!r}")
@@ -146,8 +148,12 @@ class Randomize:
             object.__setattr__(self, "spheres", SphereField(**self.spheres))
         elif self.spheres is not None and not isinstance(self.spheres, SphereField):
             raise TypeError("randomize.spheres must be a SphereField, a mapping of its fields, or None")
-        if int(self.max_attempts) < 1:
-            raise ValueError("randomize.max_attempts must be >= 1")
+        attempts = self.max_attempts
+        if isinstance(attempts, bool) or not isinstance(attempts, (int, np.integer)) or attempts < 1:
+            raise ValueError(f"randomize.max_attempts must be an integer >= 1, got {attempts!r}")
+        object.__setattr__(self, "max_attempts", int(attempts))
+        if not isinstance(self.noise_seed, (bool, np.bool_)):
+            raise ValueError(f"randomize.noise_seed must be True or False, got {self.noise_seed!r}")
 
     @classmethod
     def coerce(cls, value: Randomize | Mapping[str, Any] | None) -> Randomize:
@@ -591,6 +597,8 @@ def monte_carlo(
         raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    if isinstance(confidence, bool) or not isinstance(confidence, (int, float, np.floating)) or not 0 < confidence < 1:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
     runs, seed = int(runs), int(seed)
     base = load_scenario(scenario).to_dict()
     spec = Randomize.coerce(randomize)

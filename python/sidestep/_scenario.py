@@ -144,9 +144,12 @@ class Scenario:
         return self._core.to_dict()
 
     def replace(self, changes: Mapping[str, Any]) -> Scenario:
-        """A new scenario with ``changes`` merged in (nested mappings merge key by key, any
-        other value replaces), validated like a file, e.g.
+        """A new scenario with ``changes`` merged in (nested mappings merge key by key, None
+        removes the key, so that its default applies, e.g. ``{"sensing": None}``; any other value
+        replaces), validated like a file, e.g.
         ``s.replace({"controller": {"solver": {"time_limit": 1.0}}})``."""
+        if not isinstance(changes, Mapping):
+            raise TypeError(f"changes must be a mapping of keys to new values, got {type(changes).__name__}")
         return load_scenario(_merged(self.to_dict(), changes))
 
     def __reduce__(self):  # picklable (multiprocessing, Dask) through its dict
@@ -166,7 +169,9 @@ def _from_dict(data: Mapping[str, Any]) -> Scenario:
 def _merged(base: dict[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
     out = copy.deepcopy(base)
     for key, value in changes.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), dict):
+        if value is None:
+            out.pop(key, None)
+        elif isinstance(value, Mapping) and isinstance(out.get(key), dict):
             out[key] = _merged(out[key], value)
         else:
             out[key] = copy.deepcopy(value)

@@ -98,20 +98,30 @@ def _add_mc_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--start-velocity", type=_spread, metavar="H", help="start velocity (m/s)")
     group.add_argument("--target-position", type=_spread, metavar="H", help="target position (m)")
     group.add_argument("--spheres", type=_range(int), metavar="MIN:MAX", help="replace the obstacles by MIN..MAX spheres around the path")
-    group.add_argument("--sphere-radius", type=_range(float), metavar="LO:HI", default=(0.5, 2.0), help="their radius (m)")
-    group.add_argument("--sphere-offset", type=float, metavar="M", default=1.5, help="their largest distance from the line (m)")
-    group.add_argument("--sphere-speed", type=float, metavar="V", default=0.0, help="their largest speed (m/s)")
-    group.add_argument("--static-fraction", type=float, metavar="P", default=0.0,
-                       help="the share of them that stand still (each with probability P)")
+    group.add_argument("--sphere-radius", type=_range(float), metavar="LO:HI",
+                       help="their radius (m; default 0.5:2; needs --spheres)")
+    group.add_argument("--sphere-offset", type=float, metavar="M",
+                       help="their largest distance from the line (m; default 1.5; needs --spheres)")
+    group.add_argument("--sphere-speed", type=float, metavar="V", help="their largest speed (m/s; default 0; needs --spheres)")
+    group.add_argument("--static-fraction", type=float, metavar="P",
+                       help="the share of them that stand still (each with probability P; default 0; needs --spheres)")
     parser.add_argument("--strict", action="store_true", help="exit 1 if any run collided or missed its target")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, print nothing but errors")
 
 
+_SPHERE_OPTIONS = {"sphere_radius": "radius", "sphere_offset": "offset", "sphere_speed": "speed",
+                   "static_fraction": "static_fraction"}
+
+
 def _randomize(args: argparse.Namespace) -> Randomize:
     spheres = None
+    given = {field: getattr(args, option) for option, field in _SPHERE_OPTIONS.items()
+             if getattr(args, option) is not None}
     if args.spheres is not None:
-        spheres = SphereField(count=args.spheres, radius=args.sphere_radius, offset=args.sphere_offset,
-                              speed=args.sphere_speed, static_fraction=args.static_fraction)
+        spheres = SphereField(count=args.spheres, **given)
+    elif given:
+        option = next(option for option, field in _SPHERE_OPTIONS.items() if field in given)
+        raise _UsageError(f"--{option.replace('_', '-')} needs --spheres MIN:MAX (it shapes the random sphere field)")
     return Randomize(
         noise_seed=not args.fixed_noise,
         obstacle_position=args.obstacle_position,

@@ -128,6 +128,18 @@ def test_bad_randomize_options_are_refused():
         sidestep.Randomize(start_position=[[1, 1, 1], [0, 0, 0]])
     with pytest.raises(ValueError):
         sidestep.SphereField(count=(3, 1))
+    # Used to become (1, 3), to fail inside the workers, or to mean True.
+    with pytest.raises(ValueError, match="SphereField.count must be two integers"):
+        sidestep.SphereField(count=(1.5, 3.7))
+    with pytest.raises(ValueError, match="SphereField.count must be"):
+        sidestep.SphereField(count=3)
+    with pytest.raises(ValueError, match="max_attempts must be an integer"):
+        sidestep.Randomize(max_attempts="3")
+    with pytest.raises(ValueError, match="max_attempts must be an integer"):
+        sidestep.Randomize(max_attempts=2.5)
+    with pytest.raises(ValueError, match="noise_seed must be True or False"):
+        sidestep.Randomize(noise_seed="no")
+    assert sidestep.SphereField(count=np.array([1, 3])).count == (1, 3)
 
 
 @pytest.fixture(scope="module")
@@ -201,3 +213,7 @@ def test_bad_arguments_are_refused(short_static_scenario):
         sidestep.monte_carlo(short_static_scenario, runs=1, seed=-2)
     with pytest.raises(ValueError, match="workers"):
         sidestep.monte_carlo(short_static_scenario, runs=1, workers=0, progress=False)
+    # Checked before the first run (it used to fail after the whole campaign, in its stats).
+    for confidence in (1.5, np.nan, 0.0, "0.9"):
+        with pytest.raises(ValueError, match="confidence must be in"):
+            sidestep.monte_carlo(short_static_scenario, runs=10**6, confidence=confidence, progress=False)

@@ -114,6 +114,10 @@ def test_usage_errors_exit_2(scenario_file, tmp_path):
     done = mc(scenario_file, "--runs", 1, "--obstacle-position", "-1", "--out", tmp_path / "o")
     assert done.returncode == 2 and "obstacle_position" in done.stderr
     assert not (tmp_path / "o").exists()
+    # A sphere-field option without --spheres used to be ignored (exit 0, nothing randomised).
+    done = mc(scenario_file, "--runs", 1, "--sphere-speed", "1", "--out", tmp_path / "o")
+    assert done.returncode == 2 and "--sphere-speed needs --spheres" in done.stderr
+    assert not (tmp_path / "o").exists()
 
 
 def test_strict_exits_1_when_a_run_misses_its_target(tmp_path, short_static_scenario):

@@ -157,6 +157,12 @@ def test_replace_merges_nested_keys_and_validates(static_scenario):
     with pytest.raises(sidestep.ScenarioError) as caught:
         static_scenario.replace({"controller": {"horizon": 0}})
     assert caught.value.key_path == "controller.horizon"
+    # None removes a key (its default applies); a change that is not a mapping is refused.
+    assert "estimator" in static_scenario.to_dict()
+    without = static_scenario.replace({"estimator": None}).to_dict()
+    assert without["estimator"]["type"] == "none"
+    with pytest.raises(TypeError, match="changes must be a mapping"):
+        static_scenario.replace(None)
 
 
 def test_scenario_and_scenario_error_pickle(static_scenario):
