@@ -99,8 +99,11 @@ def simulate(scenario: ScenarioSource, seed: int | None = None, *, trajectory: b
     ``scenario`` is anything :func:`load_scenario` takes; ``seed`` overrides its
     ``simulation.seed`` (as ``sidestep run --seed``). With ``trajectory=False`` only the
     summary is made (faster, for campaigns): ``trajectory`` is then empty.
-    The GIL is released while the C++ simulator runs.
+    The GIL is released while the C++ simulator runs; Ctrl-C (KeyboardInterrupt) stops it
+    between two steps, and nothing of the run is returned.
     """
+    if not isinstance(trajectory, (bool, np.bool_)):
+        raise ValueError(f"trajectory must be True or False, got {trajectory!r}")
     loaded = load_scenario(scenario)
     checked = None if seed is None else _check_seed(seed)
     summary_text, csv_text, predictions = _core.simulate(loaded._core, checked, trajectory)

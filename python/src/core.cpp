@@ -12,8 +12,11 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <future>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -184,16 +187,35 @@ py::tuple load_checked(const std::string& path) {
 // ---------------------------------------------------------------------------------------
 // The simulator
 
+/// simulate() on a thread of its own, with the GIL released, while this thread looks for
+/// Python's signals every 50 ms: Ctrl-C (KeyboardInterrupt) stops the run between two steps,
+/// as the CLI's SIGINT does, instead of after the whole flight. Nothing of a stopped run is
+/// returned.
+RunResult interruptible_simulation(const Scenario& scenario) {
+  std::atomic<bool> cancel{false};
+  py::gil_scoped_release release;
+  std::future<RunResult> run =
+      std::async(std::launch::async, [&scenario, &cancel] { return simulate(scenario, &cancel); });
+  while (run.wait_for(std::chrono::milliseconds(50)) != std::future_status::ready) {
+    py::gil_scoped_acquire acquire;
+    if (PyErr_CheckSignals() != 0) {  // a handler raised (KeyboardInterrupt): stop, then re-raise
+      cancel = true;
+      {
+        py::gil_scoped_release wait;
+        run.wait();
+      }
+      throw py::error_already_set();
+    }
+  }
+  return run.get();
+}
+
 /// One run: (summary.json text, trajectory.csv text or "", predictions K x (N+1) x 3 or None).
 /// The texts are the CLI's own (run_writer), so Python and the CLI agree byte for byte.
 py::tuple run_simulation(const Scenario& scenario, std::optional<std::uint64_t> seed, bool with_trajectory) {
   Scenario flown = scenario;
   if (seed) flown.simulation.seed = *seed;
-  RunResult result;
-  {
-    py::gil_scoped_release release;
-    result = simulate(flown);
-  }
+  RunResult result = interruptible_simulation(flown);
   std::string summary = summary_json(result.summary);
   if (!with_trajectory) return py::make_tuple(summary, std::string(), py::none());
   std::string csv = trajectory_csv(flown, result.log);

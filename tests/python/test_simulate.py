@@ -6,6 +6,7 @@ import csv
 import json
 import math
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -126,3 +127,33 @@ def test_a_bad_seed_is_refused(static_scenario):
         sidestep.simulate(static_scenario, seed=2**64)
     with pytest.raises(TypeError):
         sidestep.simulate(static_scenario, seed=1.5)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="trajectory must be True or False"):
+        sidestep.simulate(static_scenario, trajectory="no")  # type: ignore[arg-type]
+
+
+def test_ctrl_c_stops_a_run_between_two_steps():
+    # A SIGINT 0.5 s into a run of 60000 steps (about 12 s here) used to take effect only when the
+    # run returned. In a child process: the interrupt is this process's main thread's.
+    script = f"""
+import os, signal, threading, time, sidestep
+s = sidestep.load_scenario({str(SCENARIOS / "static-obstacle.yaml")!r}).replace(
+    {{"duration": 3000.0, "controller": {{"solver": {{"time_limit": 1.0e9}}}}}})
+threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+started = time.perf_counter()
+try:
+    sidestep.simulate(s)
+    print("finished", time.perf_counter() - started)
+except KeyboardInterrupt:
+    print("interrupted", time.perf_counter() - started)
+started = time.perf_counter()
+sidestep.simulate(s.replace({{"duration": 10.0}}))  # later runs are not cancelled
+print("next", time.perf_counter() - started)
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = [line.split() for line in done.stdout.splitlines()]
+    assert lines[0][0] == "interrupted" and lines[1][0] == "next"
+    # The 10 s run (200 steps) took next_s; the 3000 s run would take 300 times as long. Stopped
+    # within a few of its steps of the signal, it ends long before that.
+    interrupted_s, next_s = float(lines[0][1]), float(lines[1][1])
+    assert interrupted_s < 0.5 + max(2.0, 10 * next_s), (interrupted_s, next_s)
