@@ -46,12 +46,22 @@ __all__ = [
 Spread = Union[float, Sequence[float], Sequence[Sequence[float]]]
 
 
+#: The loader's largest coordinate (io/scenario_loader.hpp kMaxCoordinate, m).
+_MAX_SPREAD = 1.0e6
+
+
 def _spread(value: Spread | None, name: str) -> np.ndarray | None:
     if value is None:
         return None
-    array = np.asarray(value, dtype=np.float64)
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"randomize.{name} must be numbers, got {value!r}") from None
     if not np.all(np.isfinite(array)):
         raise ValueError(f"randomize.{name} must be finite, got {value!r}")
+    if np.any(np.abs(array) > _MAX_SPREAD):
+        # The loader's limit on coordinates; beyond it the draw itself overflows.
+        raise ValueError(f"randomize.{name} must lie within +-{_MAX_SPREAD:g}, got {value!r}")
     if array.shape in ((), (3,)):
         if np.any(array < 0):
             raise ValueError(f"randomize.{name}: a half-width must be >= 0, got {value!r}")

@@ -126,6 +126,10 @@ def test_bad_randomize_options_are_refused():
         sidestep.Randomize.coerce({"obstacle_positon": 1.0})
     with pytest.raises(ValueError, match="box low"):
         sidestep.Randomize(start_position=[[1, 1, 1], [0, 0, 0]])
+    with pytest.raises(ValueError, match="randomize.obstacle_position must be numbers"):
+        sidestep.Randomize(obstacle_position="abc")
+    with pytest.raises(ValueError, match=r"randomize.start_position must lie within \+-1e\+06"):
+        sidestep.Randomize(start_position=1e308)  # numpy's draw used to overflow
     with pytest.raises(ValueError):
         sidestep.SphereField(count=(3, 1))
     # Used to become (1, 3), to fail inside the workers, or to mean True.
