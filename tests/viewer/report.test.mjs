@@ -10,11 +10,11 @@
 // with SIDESTEP_BINARY, SIDESTEP_NODE_MODULES, SIDESTEP_ARTIFACT_DIR set.
 import { after, before, describe, test } from 'node:test';
 import assert from 'node:assert/strict';
-import { execFileSync } from 'node:child_process';
-import { existsSync, mkdirSync, readFileSync, rmSync, statSync } from 'node:fs';
+import { execFileSync, spawnSync } from 'node:child_process';
+import { existsSync, mkdirSync, readFileSync, rmSync, statSync, writeFileSync } from 'node:fs';
 import { createRequire } from 'node:module';
 import path from 'node:path';
-import { pathToFileURL } from 'node:url';
+import { fileURLToPath, pathToFileURL } from 'node:url';
 
 function required(name) {
   const value = process.env[name];
@@ -32,6 +32,7 @@ const SEEDS = ['linear-free', 'nonlinear-free', 'static-obstacle', 'dynamic-obst
 const MAX_BYTES = 5 * 1024 * 1024;
 const MAX_OPEN_MS = 2000;
 const runsDir = path.join(artifacts, 'runs');
+const scenariosDir = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..', '..', 'scenarios');
 
 function readCsv(file) {
   const lines = readFileSync(file, 'utf8').split('\n').filter((l) => l.length > 0);
@@ -227,5 +228,64 @@ test('index.html lists every run with a working link to its report', async () =>
     assert.deepEqual(problems, []);
   } finally {
     await page.close();
+  }
+});
+
+// A run that diverges (the seed's static case at dt = 10 s, where the Euler attitude
+// prediction is unstable), flown into a folder whose name holds "#" and "%": the report shows
+// summary.json's warnings in full (it showed none, under green badges), stepping through every
+// step logs no error (a plan of NaN made three.js log one per frame, and a NIS of 2.7e-26
+// made the log-scale NIS chart throw), and the index's link to it opens (the raw "#" made the
+// rest of the path a fragment).
+test('a diverged run in an odd folder: warnings shown, no error at any step, a working index link', async () => {
+  const source = readFileSync(path.join(scenariosDir, 'static-obstacle.yaml'), 'utf8');
+  const text = source.replace(/^name: .*$/m, 'name: diverged').replace(/^dt: .*$/m, 'dt: 10.0')
+    .replace(/^duration: .*$/m, 'duration: 3000.0');
+  assert.match(text, /^dt: 10\.0$/m);
+  const odd = path.join(artifacts, 'odd dir #1 %41');
+  rmSync(odd, { recursive: true, force: true });
+  mkdirSync(odd, { recursive: true });
+  const file = path.join(odd, 'diverged.yaml');
+  writeFileSync(file, text);
+  const flown = spawnSync(binary, ['run', '--quiet', '--out', odd, file], { encoding: 'utf8' });
+  assert.ok(flown.status === 0 || flown.status === 1, `sidestep run exited ${flown.status}: ${flown.stderr}`);
+  const dir = path.join(odd, 'diverged');
+  const summary = JSON.parse(readFileSync(path.join(dir, 'summary.json'), 'utf8'));
+  assert.ok(summary.warnings.some((w) => w.startsWith('dt:')), JSON.stringify(summary.warnings));
+  assert.ok(summary.warnings.some((w) => w.includes('not finite')), JSON.stringify(summary.warnings));
+  const horizon = readFileSync(path.join(dir, 'horizon.csv'), 'utf8');
+  assert.match(horizon, /nan/, 'the case no longer has a plan of NaN: pick another');
+  const nis = readCsv(path.join(dir, 'trajectory.csv')).col('nis').filter((v) => v !== '').map(Number);
+  assert.ok(Math.min(...nis) < 1e-20, `the case no longer has a tiny NIS (min ${Math.min(...nis)})`);
+
+  const { page, problems } = await open(path.join(dir, 'report.html'));
+  try {
+    const shown = await page.locator('#warnings li').allInnerTexts();
+    assert.deepEqual(shown, summary.warnings.map((w) => `warning: ${w}`));
+    assert.match(await page.locator('header .badges').innerText(), new RegExp(`⚠ ${summary.warnings.length} warnings`));
+    const K = summary.steps;
+    await page.evaluate((steps) => { for (let k = 0; k < steps; k++) window.sidestep.setStep(k); }, K);
+    const plots = await page.evaluate(() => window.sidestep.plots());
+    const nisPlot = plots.find((p) => p.id === 'nis');
+    assert.ok(nisPlot && nisPlot.points === K, 'no NIS plot');
+    await page.screenshot({ path: path.join(artifacts, 'diverged.png'), fullPage: true });
+    assert.deepEqual(problems, []);
+  } finally {
+    await page.close();
+  }
+
+  const index = path.join(artifacts, 'odd-index.html');
+  execFileSync(binary, ['report', dir, '--index', index], { stdio: ['ignore', 'ignore', 'inherit'] });
+  const opened = await open(index);
+  try {
+    const links = await opened.page.locator('table.index-table tbody a').evaluateAll((as) => as.map((a) => a.href));
+    assert.equal(links.length, 1);
+    assert.ok(existsSync(new URL(links[0])), `${links[0]} does not exist`);
+    assert.equal(fileURLToPath(links[0]), path.join(dir, 'report.html'));
+    const badge = await opened.page.locator('table.index-table tbody .badge.warn').innerText();
+    assert.equal(badge, `⚠ ${summary.warnings.length}`);
+    assert.deepEqual(opened.problems, []);
+  } finally {
+    await opened.page.close();
   }
 });

@@ -136,6 +136,8 @@ export function stepAt(run, t) {
 
 export function fmt(value, digits = 2, unit = '') {
   if (value === null || value === undefined || Number.isNaN(value)) return '–';
-  const text = typeof value === 'number' ? value.toFixed(digits) : String(value);
+  // toFixed writes 1e21 and above in full (a diverged run's NEES of 3e102 as 103 digits).
+  const text = typeof value !== 'number' ? String(value)
+    : !Number.isFinite(value) || Math.abs(value) < 1e6 ? value.toFixed(digits) : value.toExponential(digits);
   return unit ? `${text} ${unit}` : text;
 }

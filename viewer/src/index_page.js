@@ -33,7 +33,7 @@ function topView(entry, width = 180, height = 130) {
     g.arc(X(o.center[0]), Y(o.center[1]), o.radius * scale, 0, 2 * Math.PI);
     g.fillStyle = 'rgba(207,34,46,0.75)';
     g.fill();
-    if (o.velocity.some((v) => v !== 0)) {  // where it heads, 1 s per 1 m/s
+    if (o.velocity.some((v) => v !== 0)) {  // where it heads: its centre 2 s later
       g.beginPath();
       g.moveTo(X(o.center[0]), Y(o.center[1]));
       g.lineTo(X(o.center[0] + 2 * o.velocity[0]), Y(o.center[1] + 2 * o.velocity[1]));
@@ -53,6 +53,12 @@ function topView(entry, width = 180, height = 130) {
   return canvas;
 }
 
+/** A relative path as a URL: each segment percent-encoded, so that a folder named
+ *  "runs #1" or "50%" is not read as a fragment or an escape. */
+function encodedHref(relative) {
+  return relative.split('/').map((segment) => (segment === '..' || segment === '.' ? segment : encodeURIComponent(segment))).join('/');
+}
+
 export function renderIndex(root, data) {
   document.title = `sidestep · ${data.runs.length} runs`;
   const good = data.runs.filter((r) => r.summary.reached && !r.summary.collision).length;
@@ -67,8 +73,10 @@ export function renderIndex(root, data) {
   for (const entry of data.runs) {
     const s = entry.summary;
     const ok = (flag) => el('span', { class: `badge ${flag ? 'good' : 'bad'}`, text: flag ? 'yes' : 'NO' });
+    const warnings = s.warnings || [];
     body.append(el('tr', { 'data-run': entry.scenario.name },
-      el('td', {}, el('a', { href: entry.href, text: entry.scenario.name }),
+      el('td', {}, el('a', { href: encodedHref(entry.href), text: entry.scenario.name }),
+        warnings.length ? el('span', { class: 'badge warn', text: `⚠ ${warnings.length}`, title: warnings.join('\n') }) : '',
         el('div', { class: 'small', text: entry.scenario.description || '' })),
       el('td', {}, topView(entry)),
       el('td', {}, ok(s.reached)),

@@ -28,7 +28,18 @@ function outcomeBadges(summary, scenario) {
   items.push(summary.deadline_misses > 0
     ? badge(false, `${summary.deadline_misses} deadline miss${summary.deadline_misses === 1 ? '' : 'es'}`, 'steps whose solve took longer than dt')
     : badge(true, '✓ Every solve within dt', `median ${fmt(summary.solve_time_ms.median, 3, 'ms')}`));
+  const warnings = summary.warnings || [];
+  if (warnings.length) {
+    items.push(el('span', { class: 'badge warn', text: `⚠ ${warnings.length} warning${warnings.length === 1 ? '' : 's'}`, title: warnings.join('\n') }));
+  }
   return items;
+}
+
+/** summary.json's warnings (the scenario's, then the flight's), in full under the header. */
+function warningList(summary) {
+  const warnings = summary.warnings || [];
+  if (!warnings.length) return '';
+  return el('ul', { class: 'warnings', id: 'warnings' }, ...warnings.map((text) => el('li', { text: `warning: ${text}` })));
 }
 
 function summaryTable(summary, scenario) {
@@ -90,7 +101,7 @@ function describeRun(run) {
     n === 0 ? 'no obstacles' : `${n} sphere${n > 1 ? 's' : ''}${moving ? ` (${moving} moving)` : ''}, safety margin ${s.safety_margin} m`,
     s.estimator.type === 'ekf' ? `EKF on ${s.estimator.gnss.rate} Hz GNSS (σ ${s.estimator.gnss.sigma} m)` : 'true state fed back',
   ];
-  return `${parts.join(' · ')}. ${run.K} steps, ${(run.K * s.dt).toFixed(1)} s.`;
+  return `${parts.join(' · ')}. ${run.K} step${run.K === 1 ? '' : 's'}, ${fmt(run.K * s.dt, 2, 's')}.`;
 }
 
 function renderReport(root, data) {
@@ -102,7 +113,7 @@ function renderReport(root, data) {
     el('div', { class: 'title' }, el('h1', {}, el('span', { class: 'brand', text: 'sidestep' }), ` ${run.name}`),
       el('p', { class: 'lede', text: s.description || describeRun(run) }),
       s.description ? el('p', { class: 'lede small', text: describeRun(run) }) : ''),
-    el('div', { class: 'badges' }, ...outcomeBadges(run.summary, s)));
+    el('div', { class: 'badges' }, ...outcomeBadges(run.summary, s)), warningList(run.summary));
 
   const view = el('div', { class: 'view3d', id: 'view3d' });
   const help = el('p', { class: 'help', text: 'Drag to orbit, scroll to zoom, right-drag to pan. Space: play/pause; ←/→: step.' });

@@ -120,8 +120,11 @@ export function plotSpecs(run) {
   }
   if (run.gnssSteps.length > 0 && run.nis) {
     const accepted = new Array(K).fill(null), rejected = new Array(K).fill(null);
+    // Drawn within [1e-6, 1e12] on the log axis: uPlot's log splits throw (RangeError) or hang
+    // over ranges like 1e-26..20, which a diverged filter's NIS reaches.
+    const [lowest, highest] = [1e-6, 1e12];
     for (const k of run.gnssSteps) {
-      const v = Number.isNaN(run.nis[k]) ? null : run.nis[k];
+      const v = Number.isNaN(run.nis[k]) ? null : Math.min(Math.max(run.nis[k], lowest), highest);
       if (run.gnssAccepted && run.gnssAccepted[k] === 0) rejected[k] = v; else accepted[k] = v;
     }
     const gate = s.estimator && s.estimator.nis_gate;
@@ -132,7 +135,7 @@ export function plotSpecs(run) {
       series.push(limitSeries(`gate ${gate} (99.9 %)`, '#cf222e'));
       data.push(constant(K, gate));
     }
-    specs.push({ id: 'nis', title: 'GNSS normalised innovation squared (NIS)', unit: '–', series, data, log: true });
+    specs.push({ id: 'nis', title: 'GNSS normalised innovation squared (NIS, log scale, within 1e-6..1e12)', unit: '–', series, data, log: true });
   }
   return specs;
 }

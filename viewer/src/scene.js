@@ -341,6 +341,15 @@ export class Replay {
     if (this.horizonLine) {
       const { stages, flat } = run.horizon;
       const plan = flat.subarray(k * stages * 3, (k + 1) * stages * 3);
+      // A diverged run's plan holds NaN (horizon.csv's nan cells): nothing to draw, and
+      // three.js would log an error per frame computing its bounding sphere.
+      const drawable = plan.every(Number.isFinite);
+      this.horizonLine.visible = drawable;
+      this.horizonPoints.visible = drawable;
+      if (!drawable) {
+        this.render();
+        return;
+      }
       // In place: the fat line's segments are (start, end) pairs, 6 floats each.
       const segments = this.horizonLine.geometry.getAttribute('instanceStart').data;
       for (let i = 0; i + 1 < Math.max(stages, 2); i++) {
