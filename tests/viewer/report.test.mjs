@@ -132,6 +132,13 @@ describe('report.html of each seed scenario', () => {
         assert.match(badges, summary.reached ? /Reached the target/ : /not reach|Left the target/);
         if (scenario.obstacles.length > 0) assert.match(badges, summary.collision ? /Collision/ : /No collision/);
 
+        // The legend names what the scene draws, and only that.
+        const legendText = await page.locator('.legend').innerText();
+        const rejectedFixes = csv.header.includes('gnss_accepted') && csv.col('gnss_accepted').some((v) => v === '0');
+        assert.equal(/GNSS fix rejected/.test(legendText), rejectedFixes, legendText);
+        assert.equal(/safety shell/.test(legendText), scenario.obstacles.length > 0 && scenario.safety_margin > 0, legendText);
+        assert.match(legendText, scenario.controller.type === 'nmpc' ? /NMPC predicted horizon/ : /linear MPC predicted horizon/);
+
         // The 3D replay is drawn.
         assert.equal(await page.evaluate(() => window.sidestep.webgl), true, 'no WebGL replay');
         const first = await canvasPixels(page);

@@ -76,15 +76,21 @@ function summaryTable(summary, scenario) {
   return table;
 }
 
+/** What the scene draws, and only that (no rejected fixes, no shell of 0 m). */
 function legend(run) {
+  const rejected = run.gnssAccepted ? run.gnssSteps.some((k) => run.gnssAccepted[k] === 0) : false;
+  const margin = run.scenario.safety_margin;
+  const controller = run.scenario.controller.type === 'nmpc' ? 'NMPC' : 'linear MPC';
   const items = [
     ['line', COLORS.travelled, 'true path (flown so far; faint: the rest)'],
     ...(run.hasEstimate ? [['dash', COLORS.estimate, 'EKF estimate']] : []),
-    ...(run.gnssSteps.length ? [['dot', COLORS.gnss, 'GNSS fix'], ['dot', COLORS.gnssRejected, 'GNSS fix rejected']] : []),
+    ...(run.gnssSteps.length ? [['dot', COLORS.gnss, 'GNSS fix']] : []),
+    ...(rejected ? [['dot', COLORS.gnssRejected, 'GNSS fix rejected']] : []),
     ['ball', COLORS.target, `target (±${run.scenario.target.tolerance} m)`],
     ['ball', COLORS.start, 'start'],
-    ...(run.obstacles.length ? [['ball', COLORS.obstacle, 'obstacle'], ['ball', COLORS.shell, `safety shell (+${run.scenario.safety_margin} m)`]] : []),
-    ...(run.horizon ? [['line', COLORS.horizon, 'NMPC predicted horizon']] : []),
+    ...(run.obstacles.length ? [['ball', COLORS.obstacle, 'obstacle']] : []),
+    ...(run.obstacles.length && margin > 0 ? [['ball', COLORS.shell, `safety shell (+${margin} m)`]] : []),
+    ...(run.horizon ? [['line', COLORS.horizon, `${controller} predicted horizon`]] : []),
     ['ball', COLORS.drone, 'drone (nose blue)'],
   ];
   return el('ul', { class: 'legend' }, ...items.map(([kind, color, text]) =>
