@@ -295,8 +295,7 @@ int command_run(std::vector<std::string> files, const std::string& out_dir,
       return kExitOutputError;
     }
     // Warnings from the flight itself (a diverged run), after those of the file (said at load).
-    const std::size_t from_file = sidestep::scenario_warnings(scenario).size();
-    for (std::size_t i = from_file; i < result.summary.warnings.size(); ++i) {
+    for (std::size_t i = result.summary.scenario_warnings; i < result.summary.warnings.size(); ++i) {
       std::cerr << "warning: " << scenario.source_file << ": " << result.summary.warnings[i] << '\n';
     }
     if (!quiet) print_row(result.summary, width);

@@ -41,6 +41,7 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
   for (const ScenarioIssue& warning : scenario_warnings(s)) {
     out.warnings.push_back(warning.key_path + ": " + warning.message);
   }
+  out.scenario_warnings = out.warnings.size();
   {
     RoutePlannerParams params;
     params.inflation = s.safety_margin;

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 
+#include "sidestep/io/scenario_loader.hpp"
 #include "sidestep/sim/closed_loop.hpp"
 
 namespace sidestep {
@@ -81,6 +82,27 @@ TEST(Summary, ANonFiniteStateOrEstimateIsAWarningNamingItsFirstStep) {
   EXPECT_EQ(estimate.warnings[0].rfind("estimator: the filter's estimate is not finite from t = 2 s (step k = 2 of 5)", 0),
             0u)
       << estimate.warnings[0];
+}
+
+// summary.warnings holds the scenario's warnings first, then the flight's; scenario_warnings
+// says where the flight's begin (the CLI prints only those after a flight: the scenario's were
+// printed at load).
+TEST(Summary, TheScenariosWarningsComeFirstAndAreCounted) {
+  Scenario scenario = straight_line_scenario();
+  scenario.controller.type = ControllerKind::LinearMpc;
+  Sphere away;
+  away.center = Eigen::Vector3d(2.0, 20.0, 0.0);
+  scenario.obstacles.push_back(away);  // linear_mpc with obstacles: a warning
+  const std::size_t from_scenario = scenario_warnings(scenario).size();
+  ASSERT_GE(from_scenario, 1u);
+  RunLog log = straight_line_log();
+  log.steps[1].position.z() = std::numeric_limits<double>::quiet_NaN();
+  log.obstacle_centers = away.center.transpose().replicate(static_cast<Eigen::Index>(log.steps.size()), 1);
+  const RunSummary summary = summarize(scenario, log);
+  EXPECT_EQ(summary.scenario_warnings, from_scenario);
+  ASSERT_EQ(summary.warnings.size(), from_scenario + 1);
+  EXPECT_EQ(summary.warnings.back().rfind("state: ", 0), 0u) << summary.warnings.back();
+  EXPECT_EQ(summarize(straight_line_scenario(), log).scenario_warnings, 0u);
 }
 
 TEST(Summary, NotReachedWhenTheDroneLeavesTheTargetBallAgain) {

@@ -4,6 +4,7 @@
 
 #include <Eigen/Core>
 #include <atomic>
+#include <cstddef>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -98,8 +99,11 @@ struct RunSummary {
   int time_limit_hits = 0;
   double max_constraint_violation = 0.0; ///< over all steps' plans (m^2)
   /// The scenario's validation warnings ("key.path: message", io/scenario_loader.hpp's
-  /// scenario_warnings), e.g. a target inside a safety shell; empty for a clean scenario.
+  /// scenario_warnings), e.g. a target inside a safety shell, then the flight's own (a state
+  /// or estimate that stopped being finite); empty for a clean scenario and flight.
   std::vector<std::string> warnings;
+  /// How many of `warnings`, from the first, are the scenario's (the rest: the flight's).
+  std::size_t scenario_warnings = 0;
 };
 
 struct RunResult {
