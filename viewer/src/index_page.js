@@ -12,7 +12,10 @@ function topView(entry, width = 180, height = 130) {
   g.scale(2, 2);
   const s = entry.scenario;
   const path = entry.path;
-  const xs = path.map((p) => p[0]), ys = path.map((p) => p[1]);
+  // A diverged run's points are null (NaN in trajectory.csv): left out, not drawn at 0.
+  const finite = (p) => Number.isFinite(p[0]) && Number.isFinite(p[1]);
+  const drawn = path.filter(finite);
+  const xs = drawn.map((p) => p[0]), ys = drawn.map((p) => p[1]);
   xs.push(s.target.position[0]); ys.push(s.target.position[1]);
   for (const o of s.obstacles) {
     xs.push(o.center[0] - o.radius, o.center[0] + o.radius);
@@ -42,7 +45,12 @@ function topView(entry, width = 180, height = 130) {
     }
   }
   g.beginPath();
-  path.forEach((p, i) => (i ? g.lineTo(X(p[0]), Y(p[1])) : g.moveTo(X(p[0]), Y(p[1]))));
+  let pen = false;  // a gap of non-finite points starts a new stretch
+  for (const p of path) {
+    if (!finite(p)) { pen = false; continue; }
+    if (pen) g.lineTo(X(p[0]), Y(p[1])); else g.moveTo(X(p[0]), Y(p[1]));
+    pen = true;
+  }
   g.strokeStyle = COLORS.travelled;
   g.lineWidth = 1.5;
   g.stroke();
