@@ -89,6 +89,51 @@ TEST(NmpcFallback, AShiftedPlanThroughANewSphereIsReplacedByABrakingPlanThatViol
   EXPECT_EQ(second.u, Eigen::Vector3d(nmpc.planned_inputs().head<3>()));
 }
 
+// A sphere with a NaN centre or radius says nowhere to keep out of: it is skipped, and the
+// step is the one without it. (Taken, its NaN constraints made every step a fallback whose
+// violation read max(0, NaN) = 0, so a shifted plan through the real sphere after it passed as
+// clear.) A radius below 0 keeps out of the safety margin alone, as radius 0 does (it was
+// |r + margin|, a keep-out of 2.9 m for r = -3).
+TEST(NmpcObstacles, ANonFiniteSphereIsSkippedAndHidesNoOtherANegativeRadiusCountsAsZero) {
+  NmpcParams p = params(2);
+  p.safety_margin = 0.1;
+  Nmpc<ThrustAttitude> reference(ThrustAttitude{}, p);
+  const ControlCommand first = reference.step(cruising(), 0.0, kTarget, {});
+  ASSERT_EQ(first.status, SolverStatus::Converged);
+  // On the plan's path 1.6 m ahead, so that the step must bend or brake.
+  const Sphere real{first.predicted_positions[16], Eigen::Vector3d::Zero(), 0.2};
+  const Sphere nan_radius{Eigen::Vector3d(3.0, 0.0, 5.0), Eigen::Vector3d::Zero(), kNan};
+  const Sphere nan_centre{Eigen::Vector3d(kNan, 0.0, 5.0), Eigen::Vector3d::Zero(), 0.5};
+  const Sphere nan_velocity{Eigen::Vector3d(3.0, 0.0, 5.0), Eigen::Vector3d(0.0, kNan, 0.0), 0.5};
+  const auto second_step = [&](const std::vector<Sphere>& spheres) {
+    Nmpc<ThrustAttitude> nmpc(ThrustAttitude{}, p);
+    nmpc.step(cruising(), 0.0, kTarget, {});
+    return nmpc.step(cruising(), 0.05, kTarget, spheres);
+  };
+  const ControlCommand alone = second_step({real});
+  ASSERT_EQ(alone.status, SolverStatus::Converged);
+  EXPECT_LE(alone.constraint_violation, p.constraint_tolerance);
+  for (const Sphere& bad : {nan_radius, nan_centre, nan_velocity}) {
+    for (const std::vector<Sphere>& spheres : {std::vector<Sphere>{bad, real}, std::vector<Sphere>{real, bad}}) {
+      const ControlCommand with_bad = second_step(spheres);
+      EXPECT_EQ(with_bad.status, alone.status);
+      EXPECT_EQ(with_bad.fallback, alone.fallback);
+      EXPECT_EQ(with_bad.u, alone.u);
+      EXPECT_EQ(with_bad.constraint_violation, alone.constraint_violation);
+    }
+  }
+  // Negative radius: the plan of radius 0, and it keeps the margin's shell.
+  Sphere negative = real;
+  negative.radius = -3.0;
+  Sphere point = real;
+  point.radius = 0.0;
+  const ControlCommand from_negative = second_step({negative});
+  const ControlCommand from_point = second_step({point});
+  EXPECT_EQ(from_negative.u, from_point.u);
+  EXPECT_EQ(from_negative.status, from_point.status);
+  EXPECT_EQ(from_negative.constraint_violation, from_point.constraint_violation);
+}
+
 TEST(NmpcFallback, ASolveStoppedByItsBudgetWithTheShellViolatedFallsBack) {
   // One inner iteration cannot bend a straight plan around a sphere that appears on it.
   Nmpc<ThrustAttitude> nmpc(ThrustAttitude{}, params(1, 1));

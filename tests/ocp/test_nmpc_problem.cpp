@@ -165,7 +165,7 @@ std::vector<Sphere> spheres_near(const std::vector<State>& x, int count, bool mo
     Sphere s;
     s.velocity = moving ? Eigen::Vector3d(unit(rng), unit(rng), unit(rng)) : Eigen::Vector3d::Zero();
     s.center = center_at_anchor - t_anchor * s.velocity;
-    s.radius = reach - safety_margin;
+    s.radius = std::max(reach - safety_margin, 1e-3);  // a sphere (r > 0) whose shell reaches that far
     spheres.push_back(s);
   }
   return spheres;

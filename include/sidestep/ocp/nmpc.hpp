@@ -242,14 +242,19 @@ class Nmpc final : public Controller<Model> {
   }
 
   /// Rolls the plan out once more (the ALM's last evaluation may be a trial point), copies
-  /// the predicted positions and returns max(0, max_i c_i) (m^2).
+  /// the predicted positions and returns max(0, max_i c_i) (m^2), infinite when any c_i is
+  /// NaN (a plan whose rollout is not finite clears nothing).
   double record_plan() {
     const int m = problem_.num_constraints();
     auto c = constraint_values_.head(m);
     problem_.constraints(inputs_, c);
     const std::span<const State> states = problem_.predicted_states();
     for (std::size_t k = 0; k < predicted_.size(); ++k) predicted_[k] = states[k].template head<3>();
-    return m == 0 ? 0.0 : std::max(0.0, c.maxCoeff());
+    double worst = 0.0;
+    for (Eigen::Index i = 0; i < m; ++i) {
+      worst = std::isnan(c(i)) ? std::numeric_limits<double>::infinity() : std::max(worst, c(i));
+    }
+    return worst;
   }
 
   /// The braking solver's settings: no obstacles, so one inner solve; a small budget.

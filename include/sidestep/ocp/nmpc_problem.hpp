@@ -280,18 +280,33 @@ class NmpcProblem {
 
   /// The obstacles of this solve, seen at time t0 (s): stage k = 1..N keeps out of the
   /// sphere of radius r_j + safety_margin (m) around c_j(t0 + k ts). Takes the first
-  /// min(spheres.size(), sphere_capacity()) spheres, in order (sphere j of the constraint
-  /// layout is spheres[j]), and returns how many it took. Changes num_constraints().
+  /// sphere_capacity() usable spheres, in order, and returns how many it took (sphere j of
+  /// the constraint layout is the j-th taken). Changes num_constraints().
+  /// A sphere whose centre, velocity or radius is not finite says nowhere to keep out of, and
+  /// is skipped: taken, its NaN constraints made the violation read 0 (max(0, NaN)) and hid
+  /// the spheres after it from the fallback's check. A radius below 0 counts as 0 (the
+  /// keep-out is then the safety margin alone), not as |r + margin|.
   int set_obstacles(std::span<const Sphere> spheres, double t0, double safety_margin) {
-    num_spheres_ = std::min(static_cast<int>(spheres.size()), sphere_capacity_);
+    const auto usable = [](const Sphere& sphere) {
+      return sphere.center.allFinite() && sphere.velocity.allFinite() && std::isfinite(sphere.radius);
+    };
+    // First how many, since the constraint layout (constraint_index) depends on it.
+    num_spheres_ = 0;
+    for (const Sphere& sphere : spheres) {
+      if (num_spheres_ == sphere_capacity_) break;
+      if (usable(sphere)) ++num_spheres_;
+    }
     const double ts = model_.sample_time();
-    for (int j = 0; j < num_spheres_; ++j) {
-      const Sphere& sphere = spheres[j];
-      const double keep_out_radius = sphere.radius + safety_margin;
+    int j = 0;
+    for (const Sphere& sphere : spheres) {
+      if (j == num_spheres_) break;
+      if (!usable(sphere)) continue;
+      const double keep_out_radius = std::max(sphere.radius, 0.0) + safety_margin;
       keep_out_radius_sq_[j] = keep_out_radius * keep_out_radius;
       for (int k = 1; k <= horizon_; ++k) {
         stage_centers_[constraint_index(k, j)] = sphere.center_at(t0 + k * ts);
       }
+      ++j;
     }
     return num_spheres_;
   }
