@@ -3,6 +3,7 @@
 // One virtual call per control step; everything inside a step is allocation-free.
 
 #include <Eigen/Core>
+#include <limits>
 #include <span>
 
 #include "sidestep/model/sphere.hpp"
@@ -53,11 +54,15 @@ class Controller {
 
   /// As step(), but the position the cost pulls each stage k = 0..N toward is given per
   /// stage (`references`, N + 1 points, e.g. a guidance route sampled ahead of the drone).
-  /// Controllers without per-stage references fly to references.back().
+  /// Controllers without per-stage references fly to references.back(); an empty span is a
+  /// target that is not finite (the controller's fallback for one), not a read before it.
   virtual ControlCommand step(const State& x, double t,
                               std::span<const Eigen::Vector3d> references,
                               std::span<const Sphere> obstacles) {
-    return step(x, t, references.back(), obstacles);
+    const Eigen::Vector3d target = references.empty()
+                                       ? Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN())
+                                       : references.back();
+    return step(x, t, target, obstacles);
   }
 
   /// Forget any warm start (e.g. after an estimator reset).
