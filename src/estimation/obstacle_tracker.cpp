@@ -6,6 +6,7 @@
 #include <cmath>
 #include <limits>
 #include <stdexcept>
+#include <string>
 
 namespace sidestep {
 namespace {
@@ -118,15 +119,29 @@ double LinearAssignment::solve(const Eigen::Ref<const Eigen::MatrixXd>& cost, in
 // ---------------------------------------------------------------------------------------
 // ObstacleTracker
 
+namespace {
+
+/// The sizes, checked before any member is sized by them (their sum sizes the assigner).
+const TrackerParams& checked_sizes(const TrackerParams& params) {
+  if (params.capacity < 1 || params.capacity > kMaxTrackerSize) {
+    throw std::invalid_argument("TrackerParams.capacity must be in [1, " + std::to_string(kMaxTrackerSize) +
+                                "] (got " + std::to_string(params.capacity) + ")");
+  }
+  if (params.max_detections < 1 || params.max_detections > kMaxTrackerSize) {
+    throw std::invalid_argument("TrackerParams.max_detections must be in [1, " + std::to_string(kMaxTrackerSize) +
+                                "] (got " + std::to_string(params.max_detections) + ")");
+  }
+  return params;
+}
+
+}  // namespace
+
 ObstacleTracker::ObstacleTracker(const TrackerParams& params, double time)
-    : params_(params),
+    : params_(checked_sizes(params)),
       time_(time),
-      assigner_(std::max(1, params.capacity) + std::max(1, params.max_detections)) {
+      assigner_(params.capacity + params.max_detections) {
   const auto finite_nonneg = [](double v) { return std::isfinite(v) && v >= 0.0; };
   const auto finite_pos = [](double v) { return std::isfinite(v) && v > 0.0; };
-  if (params.capacity < 1) throw std::invalid_argument("TrackerParams.capacity must be >= 1");
-  if (params.max_detections < 1)
-    throw std::invalid_argument("TrackerParams.max_detections must be >= 1");
   if (!finite_nonneg(params.process_noise))
     throw std::invalid_argument(
         "TrackerParams.process_noise must be finite and >= 0 (m/s^2/sqrt(Hz))");

@@ -512,6 +512,10 @@ TEST(ObstacleTracker, RejectsParametersOutsideTheirRangesAtSetup) {
   };
   EXPECT_TRUE(rejects([](TrackerParams& p) { p.capacity = 0; }));
   EXPECT_TRUE(rejects([](TrackerParams& p) { p.max_detections = 0; }));
+  // Above the bound: capacity + max_detections overflowed int before any check (UBSan).
+  EXPECT_TRUE(rejects([](TrackerParams& p) { p.capacity = std::numeric_limits<int>::max(); }));
+  EXPECT_TRUE(rejects([](TrackerParams& p) { p.max_detections = kMaxTrackerSize + 1; }));
+  EXPECT_FALSE(rejects([](TrackerParams& p) { p.capacity = p.max_detections = kMaxTrackerSize; }));
   EXPECT_TRUE(rejects([](TrackerParams& p) { p.process_noise = -1.0; }));
   EXPECT_TRUE(rejects([](TrackerParams& p) { p.measurement_sigma = 0.0; }));
   EXPECT_TRUE(rejects([](TrackerParams& p) { p.initial_velocity_std = 0.0; }));

@@ -47,9 +47,14 @@ struct ObstacleDetection {
   int truth_index = -1;
 };
 
+/// Upper bound of TrackerParams::capacity and max_detections: the assignment's cost matrix
+/// is (capacity + max_detections) squared (at the bound, 2000 x 2000 doubles, 32 MB).
+inline constexpr int kMaxTrackerSize = 1000;
+
 struct TrackerParams {
-  int capacity = 16;        ///< most live tracks, >= 1
-  int max_detections = 16;  ///< most detections one update takes (the rest are ignored), >= 1
+  int capacity = 16;        ///< most live tracks, in [1, kMaxTrackerSize]
+  /// Most detections one update takes (the rest are ignored), in [1, kMaxTrackerSize].
+  int max_detections = 16;
   /// q, spectral density of the obstacle's white acceleration on each axis (m/s^2/sqrt(Hz),
   /// i.e. m s^-3/2): over dt the velocity random-walks by q sqrt(dt) (m/s). >= 0.
   double process_noise = 0.1;
