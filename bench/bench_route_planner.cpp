@@ -1,10 +1,12 @@
 // Planner time for 1, 10 and 50 spheres (issue 5): a fresh plan (graph search + smoothing)
 // and a replan from a slightly moved start (the hysteresis path: search + repaired route).
 // Fields are random but seeded; every sphere is placed so that the start-target line is
-// blocked by at least the first one.
+// blocked by at least the first one. Last, a target no route reaches (the search's budget).
 
 #include <benchmark/benchmark.h>
 
+#include <cmath>
+#include <numbers>
 #include <random>
 #include <vector>
 
@@ -42,6 +44,27 @@ void BM_RoutePlannerFreshPlan(benchmark::State& state) {
   state.counters["expansions"] = planner.stats().expansions;
   state.counters["edge_checks"] = planner.stats().edge_checks;
   state.counters["length_m"] = planner.route().length;
+  state.counters["search_work"] = static_cast<double>(planner.stats().search_work);
+}
+
+// The worst case the work budget is for: a target inside a shell of 64 touching spheres, which
+// no route reaches. The search stops at RoutePlannerParams::max_search_work (unbounded, 0.6 s).
+void BM_RoutePlannerEnclosedTarget(benchmark::State& state) {
+  std::vector<Sphere> shell;
+  const int n = 64;
+  const double golden = std::numbers::pi * (3.0 - std::sqrt(5.0));
+  for (int k = 0; k < n; ++k) {
+    const double z = 1.0 - (2.0 * k + 1.0) / n, rho = std::sqrt(1.0 - z * z), phi = golden * k;
+    shell.push_back(Sphere{5.0 * Vector3d(rho * std::cos(phi), rho * std::sin(phi), z), Vector3d::Zero(), 1.2});
+  }
+  RoutePlanner planner(RoutePlannerParams{.max_spheres = n});
+  for (auto _ : state) {
+    planner.reset();
+    benchmark::DoNotOptimize(planner.plan(Vector3d(20, 0, 0), Vector3d::Zero(), shell, 0.0).length);
+  }
+  state.counters["edge_checks"] = planner.stats().edge_checks;
+  state.counters["search_work"] = static_cast<double>(planner.stats().search_work);
+  state.counters["exhausted"] = planner.stats().search_exhausted;
 }
 
 void BM_RoutePlannerReplan(benchmark::State& state) {
@@ -73,5 +96,6 @@ void BM_RoutePlannerReference(benchmark::State& state) {
 
 BENCHMARK(BM_RoutePlannerFreshPlan)->Arg(1)->Arg(10)->Arg(50)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_RoutePlannerReplan)->Arg(1)->Arg(10)->Arg(50)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_RoutePlannerEnclosedTarget)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RoutePlannerReference)->Unit(benchmark::kMicrosecond);
 BENCHMARK_MAIN();

@@ -6,6 +6,7 @@
 #include <limits>
 #include <numbers>
 #include <stdexcept>
+#include <string>
 
 namespace sidestep {
 namespace {
@@ -32,9 +33,13 @@ RoutePlanner::RoutePlanner(const RoutePlannerParams& params) : params_(params) {
   const auto finite_nonneg = [](double x) { return std::isfinite(x) && x >= 0.0; };
   if (!finite_nonneg(params.inflation))
     throw std::invalid_argument("RoutePlanner: inflation must be finite and >= 0");
-  if (params.max_spheres < 0) throw std::invalid_argument("RoutePlanner: max_spheres must be >= 0");
-  if (params.samples_per_sphere < 12)
-    throw std::invalid_argument("RoutePlanner: samples_per_sphere must be >= 12");
+  // The upper bounds keep 2 + max_spheres * samples_per_sphere (the graph's nodes) and the
+  // samples' O(samples^2) setup within int and within reason.
+  if (params.max_spheres < 0 || params.max_spheres > kMaxRouteSpheres)
+    throw std::invalid_argument("RoutePlanner: max_spheres must be in [0, " + std::to_string(kMaxRouteSpheres) + "]");
+  if (params.samples_per_sphere < 12 || params.samples_per_sphere > kMaxRouteSamples)
+    throw std::invalid_argument("RoutePlanner: samples_per_sphere must be in [12, " +
+                                std::to_string(kMaxRouteSamples) + "]");
   if (!finite_nonneg(params.lookahead))
     throw std::invalid_argument("RoutePlanner: lookahead must be finite and >= 0");
   if (!(params.switch_fraction >= 0.0 && params.switch_fraction < 1.0))
@@ -43,6 +48,8 @@ RoutePlanner::RoutePlanner(const RoutePlannerParams& params) : params_(params) {
     throw std::invalid_argument("RoutePlanner: target_tolerance must be finite and > 0");
   if (params.smoothing_sweeps < 0)
     throw std::invalid_argument("RoutePlanner: smoothing_sweeps must be >= 0");
+  if (params.max_search_work < 1)
+    throw std::invalid_argument("RoutePlanner: max_search_work must be >= 1");
 
   // Fibonacci lattice on the unit sphere.
   const int samples = params.samples_per_sphere;
@@ -157,6 +164,15 @@ int RoutePlanner::heap_pop() {
 bool RoutePlanner::search(const Eigen::Vector3d& start, const Eigen::Vector3d& target) {
   const int samples = params_.samples_per_sphere;
   num_nodes_ = 2 + num_balls_ * samples;
+  // The work budget (RoutePlannerParams::max_search_work): false once it is spent.
+  const long long segment_cost = num_balls_ + 1;
+  const auto spend = [&](long long units) {
+    stats_.search_work += units;
+    if (stats_.search_work <= params_.max_search_work) return true;
+    stats_.search_exhausted = true;
+    return false;
+  };
+  if (!spend(static_cast<long long>(num_nodes_) * segment_cost)) return false;
   node_position_[0] = start;
   node_position_[1] = target;
   for (int j = 0; j < num_balls_; ++j)
@@ -190,10 +206,12 @@ bool RoutePlanner::search(const Eigen::Vector3d& start, const Eigen::Vector3d& t
     const int v = heap_pop();
     if (!verified_[v]) {
       ++stats_.edge_checks;
+      if (!spend(segment_cost)) return false;
       if (segment_free(node_position_[parent_[v]], node_position_[v])) {
         verified_[v] = 1;
       } else {
         // Best closed parent with a free edge, cheapest first.
+        if (!spend(num_closed_)) return false;
         int candidates = 0;
         for (int i = 0; i < num_closed_; ++i) {
           const int c = closed_list_[i];
@@ -207,6 +225,7 @@ bool RoutePlanner::search(const Eigen::Vector3d& start, const Eigen::Vector3d& t
           std::pop_heap(first, last, std::greater<>{});
           --last;
           ++stats_.edge_checks;
+          if (!spend(segment_cost)) return false;
           if (segment_free(node_position_[last->second], node_position_[v])) {
             best = last->second;
             cost_[v] = last->first;
@@ -227,6 +246,7 @@ bool RoutePlanner::search(const Eigen::Vector3d& start, const Eigen::Vector3d& t
     closed_list_[num_closed_++] = v;
     ++stats_.expansions;
     if (v == 1) return true;
+    if (!spend(num_nodes_)) return false;
     const Eigen::Vector3d& p = node_position_[v];
     for (int w = 1; w < num_nodes_; ++w) {
       if (state_[w] != kOpen) continue;

@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 #include <numeric>
 #include <queue>
 #include <random>
@@ -341,11 +342,86 @@ TEST(RoutePlanner, NoPathWhenTheTargetIsEnclosed) {
   EXPECT_EQ(route.size, 2);
 }
 
+// A target enclosed by a shell of 64 touching spheres: the lazy search re-tested the blocked
+// edges of every node against every closed one (1.96 million segment tests, 0.6 s in Release,
+// at every step of a flight). It now stops at its work budget, without a route.
+TEST(RoutePlanner, ASearchStopsAtItsWorkBudgetWithoutARoute) {
+  std::vector<Sphere> shell;
+  const int n = 64;
+  const double golden = std::numbers::pi * (3.0 - std::sqrt(5.0));
+  for (int k = 0; k < n; ++k) {
+    const double z = 1.0 - (2.0 * k + 1.0) / n, rho = std::sqrt(1.0 - z * z), phi = golden * k;
+    shell.push_back(Sphere{5.0 * Vector3d(rho * std::cos(phi), rho * std::sin(phi), z), Vector3d::Zero(), 1.2});
+  }
+  const RoutePlannerParams params{.max_spheres = n};
+  RoutePlanner planner(params);
+  const Vector3d start(20, 0, 0), target = Vector3d::Zero();
+  const Route& route = planner.plan(start, target, shell, 0.0);
+  EXPECT_EQ(planner.stats().status, RouteStatus::NoPath);
+  EXPECT_TRUE(planner.stats().search_exhausted);
+  // Over the budget by at most the last spend (a relaxation of every node, or the setup's).
+  const long long nodes = 2 + n * params.samples_per_sphere;
+  EXPECT_LE(planner.stats().search_work, params.max_search_work + nodes * (n + 1));
+  EXPECT_LT(planner.stats().edge_checks, params.max_search_work / (n + 1) + 1);
+  ASSERT_EQ(route.size, 2);
+  EXPECT_EQ(route.points[0], start);
+  EXPECT_EQ(route.points[1], target);
+
+  // A truly enclosed target the search proves quickly is NoPath within the budget.
+  std::vector<Sphere> box;
+  for (int axis = 0; axis < 3; ++axis)
+    for (double sign : {-1.0, 1.0}) {
+      Vector3d c = Vector3d(10, 0, 0);
+      c[axis] += sign * 1.5;
+      box.push_back(Sphere{c, Vector3d::Zero(), 1.2});
+    }
+  RoutePlanner boxed(RoutePlannerParams{.inflation = 0.3, .max_spheres = 8});
+  boxed.plan(Vector3d::Zero(), Vector3d(10, 0, 0), box, 0.0);
+  EXPECT_EQ(boxed.stats().status, RouteStatus::NoPath);
+  EXPECT_FALSE(boxed.stats().search_exhausted);
+}
+
+// With a kept route that is still free, a search out of work keeps it; with none, the route is
+// the straight segment. The budget here is what the first plan spent: eleven spheres (ten of
+// them far away) cost more at setup alone.
+TEST(RoutePlanner, ASearchOutOfWorkKeepsAFreeRouteOrGivesNone) {
+  const Vector3d start(0, 0, 0), target(20, 0, 0);
+  std::vector<Sphere> spheres = {Sphere{Vector3d(10, 0.1, 0), Vector3d::Zero(), 2.0}};
+  RoutePlanner measure(RoutePlannerParams{.max_spheres = 16});
+  measure.plan(start, target, spheres, 0.0);
+  ASSERT_EQ(measure.stats().status, RouteStatus::Planned);
+  const long long work = measure.stats().search_work;
+  ASSERT_GT(work, 0);
+
+  RoutePlanner planner(RoutePlannerParams{.max_spheres = 16, .max_search_work = work});
+  const Route first = planner.plan(start, target, spheres, 0.0);
+  ASSERT_EQ(planner.stats().status, RouteStatus::Planned);
+  EXPECT_FALSE(planner.stats().search_exhausted);
+  for (int j = 0; j < 10; ++j) spheres.push_back(Sphere{Vector3d(2.0 * j, 0, 100), Vector3d::Zero(), 1.0});
+  const Vector3d moved(0.05, 0.0, 0.0);
+  const Route& kept = planner.plan(moved, target, spheres, 0.0);
+  EXPECT_TRUE(planner.stats().search_exhausted);
+  EXPECT_EQ(planner.stats().status, RouteStatus::Kept);
+  EXPECT_EQ(kept.points[0], moved);
+  EXPECT_NEAR(kept.length, first.length, 0.1);
+  EXPECT_GE(route_clearance(kept, spheres, 0.8, 0.0), -1e-9);
+
+  planner.reset();  // no kept route
+  const Route& none = planner.plan(moved, target, spheres, 0.0);
+  EXPECT_TRUE(planner.stats().search_exhausted);
+  EXPECT_EQ(planner.stats().status, RouteStatus::NoPath);
+  EXPECT_EQ(none.size, 2);
+}
+
 TEST(RoutePlanner, RejectsBadParameters) {
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.inflation = -1.0}), std::invalid_argument);
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.max_spheres = -1}), std::invalid_argument);
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.samples_per_sphere = 4}), std::invalid_argument);
+  // 2 + max_spheres * samples_per_sphere overflowed int (UBSan) for 50 million spheres.
+  EXPECT_THROW(RoutePlanner(RoutePlannerParams{.max_spheres = 50'000'000}), std::invalid_argument);
+  EXPECT_THROW(RoutePlanner(RoutePlannerParams{.samples_per_sphere = kMaxRouteSamples + 1}), std::invalid_argument);
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.switch_fraction = 1.0}), std::invalid_argument);
+  EXPECT_THROW(RoutePlanner(RoutePlannerParams{.max_search_work = 0}), std::invalid_argument);
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.lookahead = NAN}), std::invalid_argument);
 }
 

@@ -40,6 +40,9 @@
 //
 // Memory: everything is sized in the constructor from max_spheres and samples_per_sphere;
 // plan() and reference() allocate nothing and never throw.
+// Time: a search spends at most max_search_work (its setup, segment tests and relaxations),
+// since plan() runs at every control step; the smoothing is bounded by Route::kCapacity
+// points and smoothing_sweeps, not by that budget.
 
 #include <Eigen/Core>
 
@@ -51,23 +54,36 @@
 
 namespace sidestep {
 
+/// Upper bounds of RoutePlannerParams::max_spheres and samples_per_sphere.
+inline constexpr int kMaxRouteSpheres = 10000;
+inline constexpr int kMaxRouteSamples = 1000;
+
 struct RoutePlannerParams {
   /// Added to every radius (m), >= 0. Use at least the NMPC's safety radius r_s plus a buffer,
   /// so the reference stays off the controller's constraint.
   double inflation = 0.8;
-  int max_spheres = 64;           ///< spheres a plan takes (the first ones passed), >= 0
-  int samples_per_sphere = 48;    ///< graph nodes per sphere, >= 12 (resolution)
+  int max_spheres = 64;           ///< spheres a plan takes (the first ones passed), in [0, kMaxRouteSpheres]
+  int samples_per_sphere = 48;    ///< graph nodes per sphere, in [12, kMaxRouteSamples] (resolution)
   double lookahead = 1.0;         ///< (s) >= 0; a moving sphere covers its sweep over this time
   double switch_fraction = 0.1;   ///< a new route must be this much shorter to replace the kept one, [0, 1)
   double target_tolerance = 1e-3; ///< (m) > 0; a target that moves more drops the kept route
   int smoothing_sweeps = 40;      ///< tightening sweeps per subdivision round, >= 0
+  /// Work one search may spend, >= 1: a segment tested against b spheres costs b + 1, a node
+  /// checked against them at setup b + 1, an expansion's relaxation of V nodes V (2-3 ns a
+  /// unit on the 2-core CI machine: the default is ~10 ms, bench_route_planner's enclosed case).
+  /// A search that runs out stops without a route (see RouteStatus::NoPath); unbounded, a
+  /// target enclosed by 64 spheres took 0.6 s every step.
+  long long max_search_work = 4'000'000;
 };
 
 enum class RouteStatus {
   Direct,   ///< the straight segment is free
   Planned,  ///< a new route from the graph search
   Kept,     ///< the previous route, repaired and re-tightened (hysteresis)
-  NoPath    ///< the target cannot be reached (enclosed); the route is the straight segment
+  /// No route: the target cannot be reached (enclosed), or the search ran out of work before
+  /// it found one (stats().search_exhausted) and there is no kept route that is still free.
+  /// The route is the straight segment.
+  NoPath
 };
 
 /// A polyline of fixed capacity: points[0] is the start, points[size - 1] the target.
@@ -87,6 +103,8 @@ struct RoutePlannerStats {
   int expansions = 0;       ///< A* nodes closed
   int edge_checks = 0;      ///< segment-vs-all-spheres tests in the search
   double search_length = 0; ///< length of the raw graph path (m), 0 if not searched
+  long long search_work = 0;     ///< work the search spent (RoutePlannerParams::max_search_work)
+  bool search_exhausted = false; ///< the search stopped at max_search_work
 };
 
 /// Distance (m) from point c to the segment [a, b].
@@ -99,8 +117,8 @@ class RoutePlanner {
   explicit RoutePlanner(const RoutePlannerParams& params = {});
 
   /// Plans from `start` to `target` around `spheres` as seen at time t (s) (see the header for
-  /// moving spheres and the hysteresis). Allocation-free; never throws. Non-finite input gives
-  /// NoPath and the straight segment.
+  /// moving spheres and the hysteresis). Allocation-free; never throws; the search stops at
+  /// max_search_work. Non-finite input gives NoPath and the straight segment.
   const Route& plan(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
                     std::span<const Sphere> spheres, double t);
 
