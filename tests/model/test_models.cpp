@@ -2,7 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <functional>
+#include <limits>
 #include <random>
+#include <stdexcept>
+#include <string>
 
 #include "sidestep/model/discrete_model.hpp"
 #include "sidestep/model/sphere.hpp"
@@ -182,6 +187,44 @@ TEST(DiscreteModel, RejectsExactForThrustAttitudeAndNonPositiveSampleTime) {
                std::invalid_argument);
   EXPECT_THROW(DiscreteModel<DoubleIntegrator>(DoubleIntegrator{}, Integrator::Euler, 0.0),
                std::invalid_argument);
+  // An infinite sample time was accepted, and every step of an NMPC on it fell back.
+  EXPECT_THROW(DiscreteModel<ThrustAttitude>(ThrustAttitude{}, Integrator::Rk4,
+                                             std::numeric_limits<double>::infinity()),
+               std::invalid_argument);
+  EXPECT_THROW(DiscreteModel<DoubleIntegrator>(DoubleIntegrator{}, Integrator::Exact, std::nan("")),
+               std::invalid_argument);
+}
+
+// Parameters that make every prediction NaN or divide by zero are refused at setup, with what
+// is wrong; before, they were taken and the controller fell back at every step.
+TEST(DiscreteModel, RejectsThrustAttitudeParametersThatMakeNoModel) {
+  const auto rejects = [](const std::function<void(ThrustAttitudeParams&)>& change) {
+    ThrustAttitude model;
+    change(model.params);
+    EXPECT_NE(model.parameter_error(), nullptr);
+    try {
+      DiscreteModel<ThrustAttitude>(model, Integrator::Rk4, 0.05);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what()).find("ThrustAttitudeParams") != std::string::npos;
+    }
+    return false;
+  };
+  const double nan = std::nan(""), inf = std::numeric_limits<double>::infinity();
+  EXPECT_TRUE(rejects([&](ThrustAttitudeParams& p) { p.gravity = nan; }));
+  EXPECT_TRUE(rejects([&](ThrustAttitudeParams& p) { p.tau_roll = 0.0; }));
+  EXPECT_TRUE(rejects([&](ThrustAttitudeParams& p) { p.tau_pitch = -0.5; }));
+  EXPECT_TRUE(rejects([&](ThrustAttitudeParams& p) { p.drag_z = inf; }));
+  EXPECT_TRUE(rejects([&](ThrustAttitudeParams& p) { p.drag_x = -0.1; }));
+  EXPECT_TRUE(rejects([&](ThrustAttitudeParams& p) { p.gain_pitch = 0.0; }));
+  EXPECT_TRUE(rejects([&](ThrustAttitudeParams& p) { p.external_acceleration.y() = nan; }));
+  // The defaults, no drag, no gravity and a negative gain (a mirrored loop) are models.
+  ThrustAttitude fine;
+  EXPECT_EQ(fine.parameter_error(), nullptr);
+  fine.params.drag_x = fine.params.drag_y = fine.params.drag_z = 0.0;
+  fine.params.gravity = 0.0;
+  fine.params.gain_roll = -1.0;
+  EXPECT_EQ(fine.parameter_error(), nullptr);
+  EXPECT_NO_THROW(DiscreteModel<ThrustAttitude>(fine, Integrator::Euler, 0.05));
 }
 
 TEST(Sphere, CentreMovesAtConstantVelocityAndClearanceIsSignedDistance) {
@@ -214,6 +257,10 @@ TEST(ThrustAttitude, HoverInputCancelsAnExternalAcceleration) {
   }
   ThrustAttitude level;
   EXPECT_EQ(level.hover_input(), ThrustAttitude::Input(kGravity, 0.0, 0.0));
+  // An acceleration that cancels gravity: no thrust, level (asin(0 / 0) gave a NaN roll).
+  ThrustAttitude weightless;
+  weightless.params.external_acceleration = Eigen::Vector3d(0.0, 0.0, kGravity);
+  EXPECT_EQ(weightless.hover_input(), ThrustAttitude::Input(0.0, 0.0, 0.0));
 }
 
 }  // namespace

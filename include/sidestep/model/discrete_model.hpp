@@ -3,6 +3,7 @@
 // explicit Euler (the seed's), classic RK4, or the exact zero-order hold where the model
 // has one. Each comes with its Jacobians, which the solvers' adjoint sweeps and the EKF use.
 
+#include <cmath>
 #include <stdexcept>
 #include <string_view>
 
@@ -44,10 +45,12 @@ class DiscreteModel {
   static constexpr int kNx = Model::kNx;
   static constexpr int kNu = Model::kNu;
 
-  /// Throws std::invalid_argument for ts <= 0 or an integrator the model lacks (setup only).
+  /// Throws std::invalid_argument for a ts that is not finite and > 0, an integrator the
+  /// model lacks, or parameters the model calls wrong (Model::parameter_error; setup only).
   DiscreteModel(Model model, Integrator integrator, double ts)
       : model_(model), integrator_(integrator), ts_(ts) {
-    if (!(ts > 0.0)) throw std::invalid_argument("sample time must be > 0");
+    if (!(ts > 0.0) || !std::isfinite(ts)) throw std::invalid_argument("sample time must be finite and > 0");
+    if (const char* error = model_.parameter_error()) throw std::invalid_argument(error);
     if (integrator == Integrator::Exact) {
       if constexpr (Model::kHasExactDiscretization) {
         model_.exact_discretization(ts_, exact_a_, exact_b_);

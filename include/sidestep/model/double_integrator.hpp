@@ -16,6 +16,9 @@ struct DoubleIntegrator {
   using StateMatrix = Eigen::Matrix<double, kNx, kNx>;
   using InputMatrix = Eigen::Matrix<double, kNx, kNu>;
 
+  /// No parameters, so nothing can be wrong with them (see ThrustAttitude::parameter_error).
+  const char* parameter_error() const { return nullptr; }
+
   /// x' = f(x, u).
   State derivative(const State& x, const Input& u) const {
     State dx;

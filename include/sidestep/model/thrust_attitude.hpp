@@ -37,6 +37,26 @@ struct ThrustAttitude {
 
   ThrustAttitudeParams params{};
 
+  /// What is wrong with params, or nullptr: drags finite and >= 0, gains finite and not 0
+  /// (hover_input divides by them), time constants finite and > 0, gravity and the external
+  /// acceleration finite. DiscreteModel checks it at setup; a NaN or a tau of 0 here made
+  /// every prediction NaN, and every step a fallback, with nothing saying why.
+  const char* parameter_error() const {
+    const auto finite_nonneg = [](double v) { return std::isfinite(v) && v >= 0.0; };
+    const auto finite_pos = [](double v) { return std::isfinite(v) && v > 0.0; };
+    if (!finite_nonneg(params.drag_x) || !finite_nonneg(params.drag_y) || !finite_nonneg(params.drag_z))
+      return "ThrustAttitudeParams: drags must be finite and >= 0 (1/s)";
+    if (!std::isfinite(params.gain_roll) || !std::isfinite(params.gain_pitch) || params.gain_roll == 0.0 ||
+        params.gain_pitch == 0.0)
+      return "ThrustAttitudeParams: attitude gains must be finite and not 0";
+    if (!finite_pos(params.tau_roll) || !finite_pos(params.tau_pitch))
+      return "ThrustAttitudeParams: attitude time constants must be finite and > 0 (s)";
+    if (!std::isfinite(params.gravity)) return "ThrustAttitudeParams: gravity must be finite (m/s^2)";
+    if (!params.external_acceleration.allFinite())
+      return "ThrustAttitudeParams: external_acceleration must be finite (m/s^2)";
+    return nullptr;
+  }
+
   State derivative(const State& x, const Input& u) const {
     const double phi = x(6), theta = x(7), thrust = u(0);
     const double cphi = std::cos(phi), sphi = std::sin(phi);
@@ -88,6 +108,9 @@ struct ThrustAttitude {
     if (d.isZero(0.0)) return Input(params.gravity, 0.0, 0.0);
     const Eigen::Vector3d thrust_vector(-d(0), -d(1), params.gravity - d(2));
     const double thrust = thrust_vector.norm();
+    // An acceleration that cancels gravity exactly needs no thrust, and any attitude does
+    // (asin(0 / 0) was NaN, and every step after set_external_acceleration fell back).
+    if (!(thrust > 0.0)) return Input(0.0, 0.0, 0.0);
     const double roll = std::asin(std::clamp(d(1) / thrust, -1.0, 1.0));
     const double pitch = std::atan2(thrust_vector(0), thrust_vector(2));
     return Input(thrust, roll / params.gain_roll, pitch / params.gain_pitch);
