@@ -13,6 +13,7 @@
 #include <cmath>
 #include <cstdint>
 #include <optional>
+#include <limits>
 #include <random>
 #include <stdexcept>
 
@@ -573,8 +574,44 @@ TEST(Ekf, IgnoresAnInvalidOrNonFiniteFix) {
   fix.valid = true;
   fix.position.x() = std::nan("");
   EXPECT_FALSE(ekf.update_position(fix).accepted);
+  // A finite sigma whose variance is not (1e200^2): accepted before, it made P NaN for good.
+  fix.position.x() = 1.0;
+  fix.sigma = 1e200;
+  EXPECT_FALSE(ekf.update_position(fix).accepted);
   EXPECT_EQ(ekf.state(), TaState::Zero());
   EXPECT_EQ(ekf.covariance(), p0);
+}
+
+// A NaN or overflowing input is a step without motion whose uncertainty still grows (x kept,
+// P + Qd), and the filter goes on fusing fixes; before, one such step made x and P NaN for
+// good and every later fix was refused.
+TEST(Ekf, APredictionThatIsNotFiniteKeepsTheStateAndGrowsTheCovariance) {
+  const DiscreteModel<ThrustAttitude> model(ThrustAttitude{}, Integrator::Euler, kDt);
+  Ekf<ThrustAttitude> ekf(model, EkfParams{});
+  TaState x0 = TaState::Zero();
+  x0.segment<3>(3) = Eigen::Vector3d(1.0, 0.0, 0.0);
+  ekf.reset(x0, ekf.covariance(), 0.0);
+  const TaMatrix qd = ekf.process_covariance();
+  for (const TaInput& bad : {TaInput(std::nan(""), 0.0, 0.0), TaInput(kGravity, 0.0, std::numeric_limits<double>::infinity()),
+                             TaInput(1e308, 1e308, 1e308)}) {
+    const auto p_before = ekf.covariance();
+    const double t_before = ekf.time();
+    EXPECT_FALSE(ekf.predict(bad));
+    EXPECT_EQ(ekf.state(), x0);
+    EXPECT_TRUE(ekf.covariance().allFinite());
+    const auto grown = (ekf.covariance() - p_before).eval();
+    EXPECT_LT((grown.topLeftCorner<8, 8>() - qd).cwiseAbs().maxCoeff(), 1e-15);
+    EXPECT_DOUBLE_EQ(ekf.time(), t_before + kDt);
+  }
+  // A finite step still predicts, and a fix is fused.
+  EXPECT_TRUE(ekf.predict(TaInput(kGravity, 0.0, 0.0)));
+  EXPECT_NEAR(ekf.state()(0), kDt, 1e-12);
+  GnssFix fix;
+  fix.position = Eigen::Vector3d(0.1, 0.0, 0.0);
+  fix.sigma = 0.5;
+  fix.valid = true;
+  EXPECT_TRUE(ekf.update_position(fix).accepted);
+  EXPECT_TRUE(ekf.state().allFinite());
 }
 
 TEST(Ekf, RejectsBadParametersAtSetup) {

@@ -183,35 +183,54 @@ class Ekf {
 
   /// One sample time ts: x <- f_d(x, u) + G d, P <- F P F' + Qd with
   /// F = [A G; 0 I] (nz x nz), A = d f_d / dx at the prior x.
-  void predict(const Input& u) {
+  /// Returns false for an input that is not finite or a prediction that overflows: x is then
+  /// kept and P <- P + Qd (a step without motion, whose uncertainty still grows), so that
+  /// the next fix can correct it; taken, one such step made x and P NaN for good (the
+  /// innovation's LLT failed before the gate, so no fix was ever fused or reset it again).
+  bool predict(const Input& u) {
     State next;
     StateMatrix a;
     InputMatrix b;
-    model_.step_with_jacobians(state_, u, next, a, b);
-    state_ = next + wind_input_ * wind_;
     FilterMatrix f = FilterMatrix::Identity();
-    f.template topLeftCorner<kNx, kNx>() = a;
-    if (params_.estimate_wind) f.template topRightCorner<kNx, kNd>() = wind_input_;
-    covariance_ = f * covariance_ * f.transpose();
+    bool finite = u.allFinite();
+    if (finite) {
+      model_.step_with_jacobians(state_, u, next, a, b);
+      next += wind_input_ * wind_;
+      f.template topLeftCorner<kNx, kNx>() = a;
+      if (params_.estimate_wind) f.template topRightCorner<kNx, kNd>() = wind_input_;
+      finite = next.allFinite() && a.allFinite();
+    }
+    if (finite) {
+      const FilterMatrix predicted = f * covariance_ * f.transpose();
+      finite = predicted.allFinite();
+      if (finite) {
+        state_ = next;
+        covariance_ = predicted;
+      }
+    }
     covariance_.template topLeftCorner<kNx, kNx>() += process_covariance_;
     covariance_.template bottomRightCorner<kNd, kNd>().diagonal().array() +=
         wind_process_variance_;
     symmetrise(covariance_);
     time_ += model_.sample_time();
+    return finite;
   }
 
   /// Fuses a position fix taken at the filter's current time: H = [I3 0] (3 x nz),
   /// R = sigma^2 I3, K = P H' S^-1 with S = H P H' + R factorised by LLT, and the Joseph
   /// form P = (I - K H) P (I - K H)' + K R K', which stays symmetric positive semidefinite
   /// for any gain, unlike (I - K H) P. Ignores (accepted = false, x and P untouched) a fix
-  /// that is invalid, not finite or has sigma <= 0. A fix past the NIS gate is rejected, or
-  /// resets the position once no fix has been accepted for reset_after s (see the top).
+  /// that is invalid, not finite or has sigma <= 0, or a sigma whose variance is not finite
+  /// (above ~1e154 m: such a fix carries no information, and inf * 0 in the Joseph form made
+  /// P NaN for good). A fix past the NIS gate is rejected, or resets the position once no fix
+  /// has been accepted for reset_after s (see the top).
   EkfUpdateResult update_position(const GnssFix& fix) {
     EkfUpdateResult result;
     if (!fix.valid || !fix.position.allFinite() || !std::isfinite(fix.sigma) || !(fix.sigma > 0.0))
       return result;
 
     const double variance = square(fix.sigma);  // R = variance I3 (m^2)
+    if (!std::isfinite(variance)) return result;
     result.innovation = fix.position - state_.template head<3>();
     // P H' is the first three columns of P (nz x 3); H P H' its top 3x3 block.
     const GainMatrix p_ht = covariance_.template leftCols<3>();
