@@ -1,7 +1,9 @@
 // Planner time for 1, 10 and 50 spheres (issue 5): a fresh plan (graph search + smoothing)
 // and a replan from a slightly moved start (the hysteresis path: search + repaired route).
 // Fields are random but seeded; every sphere is placed so that the start-target line is
-// blocked by at least the first one. Last, a target no route reaches (the search's budget).
+// blocked by at least the first one. The fresh plan also takes 150 and 400 spheres, which
+// fill the field's box: there the search runs out of its work budget (status 3, NoPath), the
+// price of a bound on each step's planning time. Last, a target no route reaches.
 
 #include <benchmark/benchmark.h>
 
@@ -35,7 +37,7 @@ std::vector<Sphere> field(int count) {
 
 void BM_RoutePlannerFreshPlan(benchmark::State& state) {
   const auto spheres = field(static_cast<int>(state.range(0)));
-  RoutePlanner planner(RoutePlannerParams{.inflation = 0.7, .max_spheres = 64});
+  RoutePlanner planner(RoutePlannerParams{.inflation = 0.7, .max_spheres = static_cast<int>(spheres.size())});
   const Vector3d start(0, 0, 0), target(30, 0, 0);
   for (auto _ : state) {
     planner.reset();
@@ -45,6 +47,7 @@ void BM_RoutePlannerFreshPlan(benchmark::State& state) {
   state.counters["edge_checks"] = planner.stats().edge_checks;
   state.counters["length_m"] = planner.route().length;
   state.counters["search_work"] = static_cast<double>(planner.stats().search_work);
+  state.counters["status"] = static_cast<double>(planner.stats().status);
 }
 
 // The worst case the work budget is for: a target inside a shell of 64 touching spheres, which
@@ -94,7 +97,7 @@ void BM_RoutePlannerReference(benchmark::State& state) {
 
 }  // namespace
 
-BENCHMARK(BM_RoutePlannerFreshPlan)->Arg(1)->Arg(10)->Arg(50)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_RoutePlannerFreshPlan)->Arg(1)->Arg(10)->Arg(50)->Arg(150)->Arg(400)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_RoutePlannerReplan)->Arg(1)->Arg(10)->Arg(50)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_RoutePlannerEnclosedTarget)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RoutePlannerReference)->Unit(benchmark::kMicrosecond);

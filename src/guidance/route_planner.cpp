@@ -74,6 +74,7 @@ RoutePlanner::RoutePlanner(const RoutePlannerParams& params) : params_(params) {
 
   const auto nodes = static_cast<std::size_t>(2 + params.max_spheres * samples);
   balls_.resize(static_cast<std::size_t>(params.max_spheres));
+  ball_order_.resize(static_cast<std::size_t>(params.max_spheres));
   node_position_.resize(nodes);
   cost_.resize(nodes);
   heuristic_.resize(nodes);
@@ -163,7 +164,6 @@ int RoutePlanner::heap_pop() {
 
 bool RoutePlanner::search(const Eigen::Vector3d& start, const Eigen::Vector3d& target) {
   const int samples = params_.samples_per_sphere;
-  num_nodes_ = 2 + num_balls_ * samples;
   // The work budget (RoutePlannerParams::max_search_work): false once it is spent.
   const long long segment_cost = num_balls_ + 1;
   const auto spend = [&](long long units) {
@@ -172,13 +172,33 @@ bool RoutePlanner::search(const Eigen::Vector3d& start, const Eigen::Vector3d& t
     stats_.search_exhausted = true;
     return false;
   };
+  // Which balls carry nodes: all of them, in order, when checking every node against every
+  // ball fits in a quarter of the budget; else the ones nearest the start-target segment, as
+  // many as fit. Far spheres seldom shape the route, and the edges still test them all (so
+  // a field of 400 spheres still gets a route, which setting up all 19202 nodes would spend
+  // the whole budget on).
+  const long long setup_share = params_.max_search_work / 4;
+  num_node_balls_ = num_balls_;
+  if ((2 + static_cast<long long>(num_balls_) * samples) * segment_cost > setup_share) {
+    const long long fit = (setup_share / segment_cost - 2) / samples;
+    num_node_balls_ = static_cast<int>(std::clamp<long long>(fit, 1, num_balls_));
+  }
+  for (int j = 0; j < num_balls_; ++j) ball_order_[j] = {0.0, j};
+  if (num_node_balls_ < num_balls_) {
+    if (!spend(2LL * num_balls_)) return false;
+    for (int j = 0; j < num_balls_; ++j)
+      ball_order_[j].first = segment_point_distance(start, target, balls_[j].center) - balls_[j].radius;
+    std::partial_sort(ball_order_.begin(), ball_order_.begin() + num_node_balls_, ball_order_.begin() + num_balls_);
+  }
+  num_nodes_ = 2 + num_node_balls_ * samples;
   if (!spend(static_cast<long long>(num_nodes_) * segment_cost)) return false;
   node_position_[0] = start;
   node_position_[1] = target;
-  for (int j = 0; j < num_balls_; ++j)
+  for (int i = 0; i < num_node_balls_; ++i) {
+    const Ball& ball = balls_[ball_order_[i].second];
     for (int k = 0; k < samples; ++k)
-      node_position_[2 + j * samples + k] =
-          balls_[j].center + (lift_ * balls_[j].radius) * unit_samples_[k];
+      node_position_[2 + i * samples + k] = ball.center + (lift_ * ball.radius) * unit_samples_[k];
+  }
   for (int v = 0; v < num_nodes_; ++v) {
     cost_[v] = kInfinity;
     parent_[v] = -1;

@@ -413,6 +413,29 @@ TEST(RoutePlanner, ASearchOutOfWorkKeepsAFreeRouteOrGivesNone) {
   EXPECT_EQ(none.size, 2);
 }
 
+// 400 spheres, one of them across the start-target line and the rest far off it: checking
+// all 19202 nodes against all 400 spheres would spend the whole budget at setup (no route),
+// so only the spheres nearest the line carry nodes, and the route is the one round the
+// blocking sphere, within 2 % of tangent-arc-tangent and clear of every sphere.
+TEST(RoutePlanner, ALargeFieldGetsARouteFromItsNearestSpheres) {
+  const Vector3d start(0, 0, 0), target(30, 0, 0);
+  const Sphere blocking{Vector3d(15, 0.2, -0.1), Vector3d::Zero(), 2.0};
+  std::vector<Sphere> spheres;
+  for (int i = 0; i < 399; ++i)  // a 21 x 19 grid 40 m above the line
+    spheres.push_back(Sphere{Vector3d(-10.0 + 2.5 * (i % 21), -22.5 + 2.5 * (i / 21), 40.0), Vector3d::Zero(), 0.5});
+  spheres.insert(spheres.begin() + 200, blocking);  // not first: the order must not matter
+  const RoutePlannerParams params{.inflation = 0.7, .max_spheres = 400};
+  RoutePlanner planner(params);
+  const Route& route = planner.plan(start, target, spheres, 0.0);
+  ASSERT_EQ(planner.stats().status, RouteStatus::Planned);
+  EXPECT_FALSE(planner.stats().search_exhausted);
+  EXPECT_LE(planner.stats().search_work, params.max_search_work);
+  EXPECT_GE(route_clearance(route, spheres, params.inflation, 0.0), -1e-9);
+  const double shortest = analytic_length(start, target, blocking.center, blocking.radius + params.inflation);
+  EXPECT_LT(route.length, 1.02 * shortest);
+  EXPECT_GE(route.length, shortest - 1e-9);
+}
+
 TEST(RoutePlanner, RejectsBadParameters) {
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.inflation = -1.0}), std::invalid_argument);
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.max_spheres = -1}), std::invalid_argument);

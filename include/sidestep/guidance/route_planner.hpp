@@ -14,7 +14,9 @@
 //  1. Nodes: start, target and `samples_per_sphere` points of a Fibonacci lattice on each
 //     inflated sphere, lifted by a factor 1 + delta (delta from the lattice spacing, fixed at
 //     setup) so chords between neighbouring points clear the sphere. Points inside another
-//     sphere are dropped.
+//     sphere are dropped. In a field too large for a quarter of the search's work budget
+//     (above ~140 spheres with the defaults), only the spheres nearest the start-target
+//     segment carry nodes; every edge is still tested against every sphere.
 //  2. Search: A* on the complete graph with lazy edge checks (an edge is tested against all
 //     spheres only when its end node is popped; if it is blocked, the node takes its best
 //     closed parent with a free edge and is re-queued: Lazy Theta*/LWA*). Heuristic: the
@@ -170,6 +172,10 @@ class RoutePlanner {
   double lift_ = 1.0;  // sample radius / sphere radius
   int num_balls_ = 0;
   std::vector<Ball> balls_;                     // max_spheres
+  // max_spheres: (clearance from the start-target segment, ball); the first
+  // num_node_balls_ carry the graph's nodes (see search()).
+  std::vector<std::pair<double, int>> ball_order_;
+  int num_node_balls_ = 0;
   std::vector<Eigen::Vector3d> unit_samples_;   // samples_per_sphere
   // Graph workspace, V = 2 + max_spheres * samples_per_sphere (0 start, 1 target).
   std::vector<Eigen::Vector3d> node_position_;  // V
