@@ -266,8 +266,8 @@ class ControllerHandle {
 
   /// references: (3,) one target, or (N+1, 3) one per stage; obstacles: (M, 7) rows
   /// [cx, cy, cz, r, wx, wy, wz] (centre at t = 0, radius, velocity). Every value must be
-  /// finite and every radius > 0 (ValueError otherwise: the controller would turn them into a
-  /// fallback plan, or a negative radius into a sphere of |r + margin|).
+  /// finite and every radius > 0 (ValueError otherwise: the controller would skip a sphere
+  /// that is not finite, and fly a radius <= 0 as a point, the safety margin's shell alone).
   py::tuple step(const Eigen::VectorXd& x, double t,
                  const py::array_t<double, py::array::c_style | py::array::forcecast>& references,
                  const py::array_t<double, py::array::c_style | py::array::forcecast>& obstacles) {

@@ -90,8 +90,9 @@
 // KKT stationarity residual of the box-constrained problem), the iteration budget
 // (MaxIterations), the clock (TimeLimit), or a step whose slope g'd is within the rounding
 // error of psi while the residual is above tolerance (Stalled: no descent is left in
-// floating point, and more iterations would not change z). Statistics are returned in a PanocStats (iterations, residual, cost, elapsed,
-// cost_evaluations, gradient_evaluations), so that the ALM treats both inner solvers alike.
+// floating point, and more iterations would not change z). Statistics are returned in a
+// PanocStats (iterations, residual, cost, elapsed, cost_evaluations, gradient_evaluations),
+// so that the ALM treats both inner solvers alike.
 //
 // Header-only. Workspaces are sized in the constructor; solve() allocates nothing and
 // never throws.
