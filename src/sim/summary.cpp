@@ -47,6 +47,9 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
     params.inflation = s.safety_margin;
     params.max_spheres = static_cast<int>(s.obstacles.size());
     params.lookahead = 0.0;  // the spheres as they stand at t = 0
+    // Once per run, not in a control step: 40 times the per-step budget (~0.3 s for a dense
+    // field of 150 spheres that the flight's planner gives up on).
+    params.max_search_work = 40 * RoutePlannerParams{}.max_search_work;
     RoutePlanner planner(params);
     out.shortest_path_length = planner.plan(s.start_position, s.target_position, s.obstacles, 0.0).length;
   }

@@ -4,7 +4,9 @@
 
 #include <cmath>
 #include <limits>
+#include <random>
 
+#include "sidestep/guidance/route_planner.hpp"
 #include "sidestep/io/scenario_loader.hpp"
 #include "sidestep/sim/closed_loop.hpp"
 
@@ -136,6 +138,33 @@ TEST(Summary, ClearanceUsesTrueCentresPerStepAndFlagsCollision) {
   s = summarize(scenario, log);
   EXPECT_NEAR(*s.min_clearance, -0.5, 1e-12);
   EXPECT_TRUE(s.collision);
+}
+
+// The summary's shortest path is searched once per run, with 40 times a control step's work
+// budget: a field of 150 spheres filling a 24 x 12 x 12 m box across the line, on which the
+// flight's per-step planner gives up (NoPath, the straight line), still gets the length of
+// the way round it.
+TEST(Summary, TheShortestPathOfADenseFieldIsSearchedBeyondAStepsBudget) {
+  Scenario scenario = straight_line_scenario();
+  scenario.target_position = Eigen::Vector3d(30, 0, 0);
+  scenario.safety_margin = 0.5;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  scenario.obstacles = {Sphere{Eigen::Vector3d(15, 0.2, -0.1), Eigen::Vector3d::Zero(), 2.0}};
+  while (scenario.obstacles.size() < 150) {
+    const Sphere sphere{Eigen::Vector3d(3 + 24 * unit(rng), -6 + 12 * unit(rng), -6 + 12 * unit(rng)),
+                        Eigen::Vector3d::Zero(), 0.5 + unit(rng)};
+    if (sphere.clearance(scenario.start_position, 0) > 1.5 && sphere.clearance(scenario.target_position, 0) > 1.5)
+      scenario.obstacles.push_back(sphere);
+  }
+  RoutePlanner per_step(RoutePlannerParams{.inflation = scenario.safety_margin, .max_spheres = 150, .lookahead = 0.0});
+  per_step.plan(scenario.start_position, scenario.target_position, scenario.obstacles, 0.0);
+  ASSERT_TRUE(per_step.stats().search_exhausted) << "the field no longer needs more than a step's budget";
+  ASSERT_EQ(per_step.stats().status, RouteStatus::NoPath);
+
+  const RunSummary s = summarize(scenario, RunLog{});
+  EXPECT_GT(s.shortest_path_length, s.straight_line_distance + 0.1);
+  EXPECT_LT(s.shortest_path_length, 1.1 * s.straight_line_distance);
 }
 
 TEST(Summary, SolveTimesDeadlinesAndBoundViolationsAreCounted) {

@@ -71,11 +71,11 @@ struct RoutePlannerParams {
   double target_tolerance = 1e-3; ///< (m) > 0; a target that moves more drops the kept route
   int smoothing_sweeps = 40;      ///< tightening sweeps per subdivision round, >= 0
   /// Work one search may spend, >= 1: a segment tested against b spheres costs b + 1, a node
-  /// checked against them at setup b + 1, an expansion's relaxation of V nodes V (2-3 ns a
-  /// unit on the 2-core CI machine: the default is ~10 ms, bench_route_planner's enclosed case).
-  /// A search that runs out stops without a route (see RouteStatus::NoPath); unbounded, a
-  /// target enclosed by 64 spheres took 0.6 s every step.
-  long long max_search_work = 4'000'000;
+  /// checked against them at setup b + 1, an expansion's relaxation of V nodes V (1-3 ns a
+  /// unit on the 2-core CI machine: the default is ~25 ms at most, half of a 0.05 s step;
+  /// bench_route_planner's enclosed case). A search that runs out stops without a route (see
+  /// RouteStatus::NoPath); unbounded, a target enclosed by 64 spheres took 0.6 s every step.
+  long long max_search_work = 10'000'000;
 };
 
 enum class RouteStatus {
