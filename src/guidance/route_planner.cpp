@@ -175,8 +175,8 @@ bool RoutePlanner::search(const Eigen::Vector3d& start, const Eigen::Vector3d& t
   // Which balls carry nodes: all of them, in order, when checking every node against every
   // ball fits in a quarter of the budget; else the ones nearest the start-target segment, as
   // many as fit. Far spheres seldom shape the route, and the edges still test them all (so
-  // a field of 400 spheres still gets a route, which setting up all 19202 nodes would spend
-  // the whole budget on).
+  // a field of 1000 spheres still gets a route: setting up all 48002 nodes would spend 4.8
+  // times the default budget).
   const long long setup_share = params_.max_search_work / 4;
   num_node_balls_ = num_balls_;
   if ((2 + static_cast<long long>(num_balls_) * samples) * segment_cost > setup_share) {

@@ -413,18 +413,18 @@ TEST(RoutePlanner, ASearchOutOfWorkKeepsAFreeRouteOrGivesNone) {
   EXPECT_EQ(none.size, 2);
 }
 
-// 400 spheres, one of them across the start-target line and the rest far off it: checking
-// all 19202 nodes against all 400 spheres would spend the whole budget at setup (no route),
-// so only the spheres nearest the line carry nodes, and the route is the one round the
-// blocking sphere, within 2 % of tangent-arc-tangent and clear of every sphere.
+// 1000 spheres (the loader's most), one of them across the start-target line and the rest far
+// off it: checking all 48002 nodes against all 1000 spheres would spend 4.8 times the whole
+// budget at setup (no route), so only the spheres nearest the line carry nodes, and the route
+// is the one round the blocking sphere, within 2 % of tangent-arc-tangent and clear of all.
 TEST(RoutePlanner, ALargeFieldGetsARouteFromItsNearestSpheres) {
   const Vector3d start(0, 0, 0), target(30, 0, 0);
   const Sphere blocking{Vector3d(15, 0.2, -0.1), Vector3d::Zero(), 2.0};
   std::vector<Sphere> spheres;
-  for (int i = 0; i < 399; ++i)  // a 21 x 19 grid 40 m above the line
-    spheres.push_back(Sphere{Vector3d(-10.0 + 2.5 * (i % 21), -22.5 + 2.5 * (i / 21), 40.0), Vector3d::Zero(), 0.5});
-  spheres.insert(spheres.begin() + 200, blocking);  // not first: the order must not matter
-  const RoutePlannerParams params{.inflation = 0.7, .max_spheres = 400};
+  for (int i = 0; i < 999; ++i)  // a 37 x 27 grid 40 m above the line
+    spheres.push_back(Sphere{Vector3d(-10.0 + 2.5 * (i % 37), -32.5 + 2.5 * (i / 37), 40.0), Vector3d::Zero(), 0.5});
+  spheres.insert(spheres.begin() + 500, blocking);  // not first: the order must not matter
+  const RoutePlannerParams params{.inflation = 0.7, .max_spheres = 1000};
   RoutePlanner planner(params);
   const Route& route = planner.plan(start, target, spheres, 0.0);
   ASSERT_EQ(planner.stats().status, RouteStatus::Planned);

@@ -15,7 +15,7 @@
 //     inflated sphere, lifted by a factor 1 + delta (delta from the lattice spacing, fixed at
 //     setup) so chords between neighbouring points clear the sphere. Points inside another
 //     sphere are dropped. In a field too large for a quarter of the search's work budget
-//     (above ~140 spheres with the defaults), only the spheres nearest the start-target
+//     (above ~230 spheres with the defaults), only the spheres nearest the start-target
 //     segment carry nodes; every edge is still tested against every sphere.
 //  2. Search: A* on the complete graph with lazy edge checks (an edge is tested against all
 //     spheres only when its end node is popped; if it is blocked, the node takes its best
