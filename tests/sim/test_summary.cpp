@@ -152,8 +152,12 @@ TEST(Summary, TheShortestPathOfADenseFieldIsSearchedBeyondAStepsBudget) {
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   scenario.obstacles = {Sphere{Eigen::Vector3d(15, 0.2, -0.1), Eigen::Vector3d::Zero(), 2.0}};
   while (scenario.obstacles.size() < 150) {
-    const Sphere sphere{Eigen::Vector3d(3 + 24 * unit(rng), -6 + 12 * unit(rng), -6 + 12 * unit(rng)),
-                        Eigen::Vector3d::Zero(), 0.5 + unit(rng)};
+    // One draw per statement: the order of a call's arguments is unspecified (g++ takes them
+    // right to left, clang++ left to right, and the sanitizer build's field was another).
+    const double z = -6 + 12 * unit(rng);
+    const double y = -6 + 12 * unit(rng);
+    const double x = 3 + 24 * unit(rng);
+    const Sphere sphere{Eigen::Vector3d(x, y, z), Eigen::Vector3d::Zero(), 0.5 + unit(rng)};
     if (sphere.clearance(scenario.start_position, 0) > 1.5 && sphere.clearance(scenario.target_position, 0) > 1.5)
       scenario.obstacles.push_back(sphere);
   }
