@@ -8,6 +8,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "sidestep/model/checks.hpp"
+
 namespace sidestep {
 namespace {
 
@@ -140,20 +142,18 @@ ObstacleTracker::ObstacleTracker(const TrackerParams& params, double time)
     : params_(checked_sizes(params)),
       time_(time),
       assigner_(params.capacity + params.max_detections) {
-  const auto finite_nonneg = [](double v) { return std::isfinite(v) && v >= 0.0; };
-  const auto finite_pos = [](double v) { return std::isfinite(v) && v > 0.0; };
-  if (!finite_nonneg(params.process_noise))
+  if (!finite_nonnegative(params.process_noise))
     throw std::invalid_argument(
         "TrackerParams.process_noise must be finite and >= 0 (m/s^2/sqrt(Hz))");
-  if (!finite_pos(params.measurement_sigma))
+  if (!finite_positive(params.measurement_sigma))
     throw std::invalid_argument("TrackerParams.measurement_sigma must be finite and > 0 (m)");
-  if (!finite_pos(params.initial_velocity_std))
+  if (!finite_positive(params.initial_velocity_std))
     throw std::invalid_argument("TrackerParams.initial_velocity_std must be finite and > 0 (m/s)");
-  if (!finite_pos(params.association_gate))
+  if (!finite_positive(params.association_gate))
     throw std::invalid_argument("TrackerParams.association_gate must be finite and > 0");
   if (!(params.radius_gate >= 0.0))
     throw std::invalid_argument("TrackerParams.radius_gate must be >= 0 (m; infinity: no gate)");
-  if (!finite_nonneg(params.max_age))
+  if (!finite_nonnegative(params.max_age))
     throw std::invalid_argument("TrackerParams.max_age must be finite and >= 0 (s)");
   if (!std::isfinite(time)) throw std::invalid_argument("ObstacleTracker: time must be finite");
 

@@ -8,6 +8,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "sidestep/model/checks.hpp"
+
 namespace sidestep {
 namespace {
 
@@ -30,8 +32,7 @@ double segment_point_distance(const Eigen::Vector3d& a, const Eigen::Vector3d& b
 }
 
 RoutePlanner::RoutePlanner(const RoutePlannerParams& params) : params_(params) {
-  const auto finite_nonneg = [](double x) { return std::isfinite(x) && x >= 0.0; };
-  if (!finite_nonneg(params.inflation))
+  if (!finite_nonnegative(params.inflation))
     throw std::invalid_argument("RoutePlanner: inflation must be finite and >= 0");
   // The upper bounds keep 2 + max_spheres * samples_per_sphere (the graph's nodes) and the
   // samples' O(samples^2) setup within int and within reason.
@@ -40,11 +41,11 @@ RoutePlanner::RoutePlanner(const RoutePlannerParams& params) : params_(params) {
   if (params.samples_per_sphere < 12 || params.samples_per_sphere > kMaxRouteSamples)
     throw std::invalid_argument("RoutePlanner: samples_per_sphere must be in [12, " +
                                 std::to_string(kMaxRouteSamples) + "]");
-  if (!finite_nonneg(params.lookahead))
+  if (!finite_nonnegative(params.lookahead))
     throw std::invalid_argument("RoutePlanner: lookahead must be finite and >= 0");
   if (!(params.switch_fraction >= 0.0 && params.switch_fraction < 1.0))
     throw std::invalid_argument("RoutePlanner: switch_fraction must be in [0, 1)");
-  if (!(std::isfinite(params.target_tolerance) && params.target_tolerance > 0.0))
+  if (!finite_positive(params.target_tolerance))
     throw std::invalid_argument("RoutePlanner: target_tolerance must be finite and > 0");
   if (params.smoothing_sweeps < 0)
     throw std::invalid_argument("RoutePlanner: smoothing_sweeps must be >= 0");

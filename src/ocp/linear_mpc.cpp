@@ -4,6 +4,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "sidestep/model/checks.hpp"
+
 namespace sidestep {
 namespace {
 
@@ -13,21 +15,20 @@ void require(bool condition, const std::string& message) {
   if (!condition) throw std::invalid_argument("linear_mpc: " + message);
 }
 
-bool weight_ok(double w) { return std::isfinite(w) && w >= 0.0; }
-
 const LinearMpcParams& validated(const LinearMpcParams& p) {
   require(p.horizon >= 1, "horizon must be >= 1");
-  require(std::isfinite(p.sample_time) && p.sample_time > 0.0, "sample_time must be > 0");
+  require(finite_positive(p.sample_time), "sample_time must be > 0");
   require(p.integrator == Integrator::Euler || p.integrator == Integrator::Exact,
           "integrator must be euler or exact (for this linear model rk4 is the exact hold)");
   const CostWeights& w = p.weights;
-  require(weight_ok(w.position) && weight_ok(w.velocity) && weight_ok(w.input) &&
-              weight_ok(w.terminal_position) && weight_ok(w.terminal_velocity),
+  require(finite_nonnegative(w.position) && finite_nonnegative(w.velocity) &&
+              finite_nonnegative(w.input) && finite_nonnegative(w.terminal_position) &&
+              finite_nonnegative(w.terminal_velocity),
           "weights must be finite and >= 0");
   require(p.input_min.allFinite() && p.input_max.allFinite(), "input bounds must be finite");
   require((p.input_min.array() <= p.input_max.array()).all(),
           "crossed input bounds (input_min > input_max)");
-  require(std::isfinite(p.tolerance) && p.tolerance >= 0.0, "tolerance must be >= 0");
+  require(finite_nonnegative(p.tolerance), "tolerance must be >= 0");
   require(p.max_iterations >= 1, "max_iterations must be >= 1");
   return p;
 }

@@ -46,6 +46,7 @@
 #include <limits>
 #include <stdexcept>
 
+#include "sidestep/model/checks.hpp"
 #include "sidestep/model/discrete_model.hpp"
 
 namespace sidestep {
@@ -113,23 +114,22 @@ class Ekf {
   /// Throws std::invalid_argument on a negative or non-finite noise, a non-positive
   /// initial std, gate or reset time (setup only). The state starts at zero with P0.
   Ekf(DiscreteModel<Model> model, const EkfParams& params) : model_(model), params_(params) {
-    const auto finite_nonneg = [](double v) { return std::isfinite(v) && v >= 0.0; };
-    const auto finite_pos = [](double v) { return std::isfinite(v) && v > 0.0; };
-    if (!finite_nonneg(params.process_noise))
+    if (!finite_nonnegative(params.process_noise))
       throw std::invalid_argument("EkfParams.process_noise must be finite and >= 0");
-    if (!finite_nonneg(params.attitude_process_noise))
+    if (!finite_nonnegative(params.attitude_process_noise))
       throw std::invalid_argument("EkfParams.attitude_process_noise must be finite and >= 0");
-    if (!finite_pos(params.initial_std_position) || !finite_pos(params.initial_std_velocity) ||
-        !finite_pos(params.initial_std_attitude))
+    if (!finite_positive(params.initial_std_position) ||
+        !finite_positive(params.initial_std_velocity) ||
+        !finite_positive(params.initial_std_attitude))
       throw std::invalid_argument("EkfParams.initial_std_* must be finite and > 0");
     if (!(params.nis_gate > 0.0))
       throw std::invalid_argument("EkfParams.nis_gate must be > 0 (infinity: no gating)");
     if (!(params.reset_after > 0.0))
       throw std::invalid_argument("EkfParams.reset_after must be > 0 (infinity: no reset)");
     if (params.estimate_wind) {
-      if (!finite_nonneg(params.wind_process_noise))
+      if (!finite_nonnegative(params.wind_process_noise))
         throw std::invalid_argument("EkfParams.wind_process_noise must be finite and >= 0");
-      if (!finite_pos(params.initial_std_wind))
+      if (!finite_positive(params.initial_std_wind))
         throw std::invalid_argument("EkfParams.initial_std_wind must be finite and > 0");
     }
     const double ts = model_.sample_time();

@@ -7,6 +7,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "sidestep/model/checks.hpp"
+
 namespace sidestep {
 
 constexpr double kGravity = 9.81;  // m/s^2
@@ -42,14 +44,13 @@ struct ThrustAttitude {
   /// acceleration finite. DiscreteModel checks it at setup; a NaN or a tau of 0 here made
   /// every prediction NaN, and every step a fallback, with nothing saying why.
   const char* parameter_error() const {
-    const auto finite_nonneg = [](double v) { return std::isfinite(v) && v >= 0.0; };
-    const auto finite_pos = [](double v) { return std::isfinite(v) && v > 0.0; };
-    if (!finite_nonneg(params.drag_x) || !finite_nonneg(params.drag_y) || !finite_nonneg(params.drag_z))
+    if (!finite_nonnegative(params.drag_x) || !finite_nonnegative(params.drag_y) ||
+        !finite_nonnegative(params.drag_z))
       return "ThrustAttitudeParams: drags must be finite and >= 0 (1/s)";
     if (!std::isfinite(params.gain_roll) || !std::isfinite(params.gain_pitch) || params.gain_roll == 0.0 ||
         params.gain_pitch == 0.0)
       return "ThrustAttitudeParams: attitude gains must be finite and not 0";
-    if (!finite_pos(params.tau_roll) || !finite_pos(params.tau_pitch))
+    if (!finite_positive(params.tau_roll) || !finite_positive(params.tau_pitch))
       return "ThrustAttitudeParams: attitude time constants must be finite and > 0 (s)";
     if (!std::isfinite(params.gravity)) return "ThrustAttitudeParams: gravity must be finite (m/s^2)";
     if (!params.external_acceleration.allFinite())

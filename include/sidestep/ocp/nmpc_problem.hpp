@@ -50,6 +50,7 @@
 #include <vector>
 
 #include "sidestep/io/scenario.hpp"
+#include "sidestep/model/checks.hpp"
 #include "sidestep/model/discrete_model.hpp"
 #include "sidestep/model/sphere.hpp"
 #include "sidestep/model/thrust_attitude.hpp"
@@ -188,7 +189,7 @@ class NmpcProblem {
     if (max_spheres < 0) throw std::invalid_argument("NmpcProblem: max_spheres must be >= 0");
     for (const double w : {weights.position, weights.velocity, weights.input,
                            weights.terminal_position, weights.terminal_velocity}) {
-      if (!(std::isfinite(w) && w >= 0.0)) {
+      if (!finite_nonnegative(w)) {
         throw std::invalid_argument("NmpcProblem: cost weights must be finite and >= 0");
       }
     }
