@@ -7,11 +7,9 @@
 
 #include <benchmark/benchmark.h>
 
-#include <cmath>
-#include <numbers>
-#include <random>
 #include <vector>
 
+#include "../tests/support/sphere_fields.hpp"
 #include "sidestep/guidance/route_planner.hpp"
 
 namespace {
@@ -21,22 +19,11 @@ using sidestep::RoutePlannerParams;
 using sidestep::Sphere;
 using Eigen::Vector3d;
 
-std::vector<Sphere> field(int count) {
-  std::mt19937 rng(11);
-  std::uniform_real_distribution<double> unit(0.0, 1.0);
-  std::vector<Sphere> spheres = {Sphere{Vector3d(15, 0.2, -0.1), Vector3d::Zero(), 2.0}};
-  while (static_cast<int>(spheres.size()) < count) {
-    const Sphere s{Vector3d(3 + 24 * unit(rng), -6 + 12 * unit(rng), -6 + 12 * unit(rng)),
-                   Vector3d::Zero(), 0.5 + 1.0 * unit(rng)};
-    // Keep start and target clear.
-    if (s.clearance(Vector3d::Zero(), 0) > 1.5 && s.clearance(Vector3d(30, 0, 0), 0) > 1.5)
-      spheres.push_back(s);
-  }
-  return spheres;
-}
+using sidestep::fixtures::dense_field;      // tests/support/sphere_fields.hpp
+using sidestep::fixtures::enclosing_shell;
 
 void BM_RoutePlannerFreshPlan(benchmark::State& state) {
-  const auto spheres = field(static_cast<int>(state.range(0)));
+  const auto spheres = dense_field(static_cast<int>(state.range(0)));
   RoutePlanner planner(RoutePlannerParams{.inflation = 0.7, .max_spheres = static_cast<int>(spheres.size())});
   const Vector3d start(0, 0, 0), target(30, 0, 0);
   for (auto _ : state) {
@@ -53,13 +40,8 @@ void BM_RoutePlannerFreshPlan(benchmark::State& state) {
 // The worst case the work budget is for: a target inside a shell of 64 touching spheres, which
 // no route reaches. The search stops at RoutePlannerParams::max_search_work (unbounded, 0.6 s).
 void BM_RoutePlannerEnclosedTarget(benchmark::State& state) {
-  std::vector<Sphere> shell;
   const int n = 64;
-  const double golden = std::numbers::pi * (3.0 - std::sqrt(5.0));
-  for (int k = 0; k < n; ++k) {
-    const double z = 1.0 - (2.0 * k + 1.0) / n, rho = std::sqrt(1.0 - z * z), phi = golden * k;
-    shell.push_back(Sphere{5.0 * Vector3d(rho * std::cos(phi), rho * std::sin(phi), z), Vector3d::Zero(), 1.2});
-  }
+  const std::vector<Sphere> shell = enclosing_shell(n);
   RoutePlanner planner(RoutePlannerParams{.max_spheres = n});
   for (auto _ : state) {
     planner.reset();
@@ -71,7 +53,7 @@ void BM_RoutePlannerEnclosedTarget(benchmark::State& state) {
 }
 
 void BM_RoutePlannerReplan(benchmark::State& state) {
-  const auto spheres = field(static_cast<int>(state.range(0)));
+  const auto spheres = dense_field(static_cast<int>(state.range(0)));
   RoutePlanner planner(RoutePlannerParams{.inflation = 0.7, .max_spheres = 64});
   const Vector3d target(30, 0, 0);
   planner.plan(Vector3d::Zero(), target, spheres, 0.0);
@@ -85,7 +67,7 @@ void BM_RoutePlannerReplan(benchmark::State& state) {
 }
 
 void BM_RoutePlannerReference(benchmark::State& state) {
-  const auto spheres = field(10);
+  const auto spheres = dense_field(10);
   RoutePlanner planner(RoutePlannerParams{.inflation = 0.7, .max_spheres = 64});
   planner.plan(Vector3d::Zero(), Vector3d(30, 0, 0), spheres, 0.0);
   std::vector<Vector3d> refs(21);

@@ -8,13 +8,13 @@
 
 #include <algorithm>
 #include <cmath>
-#include <numbers>
 #include <numeric>
 #include <queue>
 #include <random>
 #include <stdexcept>
 #include <vector>
 
+#include "../support/sphere_fields.hpp"
 #include "sidestep/guidance/route_planner.hpp"
 
 namespace sidestep {
@@ -346,13 +346,8 @@ TEST(RoutePlanner, NoPathWhenTheTargetIsEnclosed) {
 // edges of every node against every closed one (1.96 million segment tests, 0.6 s in Release,
 // at every step of a flight). It now stops at its work budget, without a route.
 TEST(RoutePlanner, ASearchStopsAtItsWorkBudgetWithoutARoute) {
-  std::vector<Sphere> shell;
   const int n = 64;
-  const double golden = std::numbers::pi * (3.0 - std::sqrt(5.0));
-  for (int k = 0; k < n; ++k) {
-    const double z = 1.0 - (2.0 * k + 1.0) / n, rho = std::sqrt(1.0 - z * z), phi = golden * k;
-    shell.push_back(Sphere{5.0 * Vector3d(rho * std::cos(phi), rho * std::sin(phi), z), Vector3d::Zero(), 1.2});
-  }
+  const std::vector<Sphere> shell = sidestep::fixtures::enclosing_shell(n);
   const RoutePlannerParams params{.max_spheres = n};
   RoutePlanner planner(params);
   const Vector3d start(20, 0, 0), target = Vector3d::Zero();

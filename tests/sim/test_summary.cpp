@@ -4,8 +4,8 @@
 
 #include <cmath>
 #include <limits>
-#include <random>
 
+#include "../support/sphere_fields.hpp"
 #include "sidestep/guidance/route_planner.hpp"
 #include "sidestep/io/scenario_loader.hpp"
 #include "sidestep/sim/closed_loop.hpp"
@@ -148,19 +148,7 @@ TEST(Summary, TheShortestPathOfADenseFieldIsSearchedBeyondAStepsBudget) {
   Scenario scenario = straight_line_scenario();
   scenario.target_position = Eigen::Vector3d(30, 0, 0);
   scenario.safety_margin = 0.5;
-  std::mt19937 rng(11);
-  std::uniform_real_distribution<double> unit(0.0, 1.0);
-  scenario.obstacles = {Sphere{Eigen::Vector3d(15, 0.2, -0.1), Eigen::Vector3d::Zero(), 2.0}};
-  while (scenario.obstacles.size() < 150) {
-    // One draw per statement: the order of a call's arguments is unspecified (g++ takes them
-    // right to left, clang++ left to right, and the sanitizer build's field was another).
-    const double z = -6 + 12 * unit(rng);
-    const double y = -6 + 12 * unit(rng);
-    const double x = 3 + 24 * unit(rng);
-    const Sphere sphere{Eigen::Vector3d(x, y, z), Eigen::Vector3d::Zero(), 0.5 + unit(rng)};
-    if (sphere.clearance(scenario.start_position, 0) > 1.5 && sphere.clearance(scenario.target_position, 0) > 1.5)
-      scenario.obstacles.push_back(sphere);
-  }
+  scenario.obstacles = sidestep::fixtures::dense_field(150);  // tests/support/sphere_fields.hpp
   RoutePlanner per_step(RoutePlannerParams{.inflation = scenario.safety_margin, .max_spheres = 150, .lookahead = 0.0});
   per_step.plan(scenario.start_position, scenario.target_position, scenario.obstacles, 0.0);
   ASSERT_TRUE(per_step.stats().search_exhausted) << "the field no longer needs more than a step's budget";
