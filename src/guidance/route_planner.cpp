@@ -184,11 +184,11 @@ bool RoutePlanner::search(const Eigen::Vector3d& start, const Eigen::Vector3d& t
     const long long fit = (setup_share / segment_cost - 2) / samples;
     num_node_balls_ = static_cast<int>(std::clamp<long long>(fit, 1, num_balls_));
   }
-  for (int j = 0; j < num_balls_; ++j) ball_order_[j] = {0.0, j};
-  if (num_node_balls_ < num_balls_) {
+  const bool nearest_only = num_node_balls_ < num_balls_;
+  if (nearest_only) {
     if (!spend(2LL * num_balls_)) return false;
     for (int j = 0; j < num_balls_; ++j)
-      ball_order_[j].first = segment_point_distance(start, target, balls_[j].center) - balls_[j].radius;
+      ball_order_[j] = {segment_point_distance(start, target, balls_[j].center) - balls_[j].radius, j};
     std::partial_sort(ball_order_.begin(), ball_order_.begin() + num_node_balls_, ball_order_.begin() + num_balls_);
   }
   num_nodes_ = 2 + num_node_balls_ * samples;
@@ -196,7 +196,7 @@ bool RoutePlanner::search(const Eigen::Vector3d& start, const Eigen::Vector3d& t
   node_position_[0] = start;
   node_position_[1] = target;
   for (int i = 0; i < num_node_balls_; ++i) {
-    const Ball& ball = balls_[ball_order_[i].second];
+    const Ball& ball = balls_[nearest_only ? ball_order_[i].second : i];
     for (int k = 0; k < samples; ++k)
       node_position_[2 + i * samples + k] = ball.center + (lift_ * ball.radius) * unit_samples_[k];
   }
