@@ -38,6 +38,22 @@ State cruising() {
   return x;
 }
 
+/// params(max_obstacles) with a 0.1 m safety margin.
+NmpcParams params_with_margin(int max_obstacles) {
+  NmpcParams p = params(max_obstacles);
+  p.safety_margin = 0.1;
+  return p;
+}
+
+/// The first step of `nmpc` from cruising() (converged, no spheres), and a sphere of radius
+/// 0.2 m on its plan's path 1.6 m ahead (stage 16): near enough that the next step must bend
+/// or brake.
+Sphere sphere_ahead_of_first_plan(Nmpc<ThrustAttitude>& nmpc) {
+  const ControlCommand first = nmpc.step(cruising(), 0.0, kTarget, {});
+  EXPECT_EQ(first.status, SolverStatus::Converged);
+  return Sphere{first.predicted_positions[16], Eigen::Vector3d::Zero(), 0.2};
+}
+
 /// Max over stages k >= 1 of the keep-out violation of `predicted` for a static sphere.
 double shell_violation(std::span<const Eigen::Vector3d> predicted, const Sphere& sphere,
                        double margin) {
@@ -65,15 +81,12 @@ TEST(NmpcFallback, ANonFiniteTargetAppliesTheShiftedPreviousPlanWhenItIsClear) {
 }
 
 TEST(NmpcFallback, AShiftedPlanThroughANewSphereIsReplacedByABrakingPlanThatViolatesLess) {
-  NmpcParams p = params(1);
-  p.safety_margin = 0.1;
+  const NmpcParams p = params_with_margin(1);
   Nmpc<ThrustAttitude> nmpc(ThrustAttitude{}, p);
-  const ControlCommand first = nmpc.step(cruising(), 0.0, kTarget, {});
-  ASSERT_EQ(first.status, SolverStatus::Converged);
   // A sphere appears on the previous plan's path 1.6 m ahead (keep-out radius 0.3 m): the
   // shifted plan flies through it; the solve fails (a non-finite target), so the controller
   // must brake, which it can: from 2 m/s it stops within about 0.8 m.
-  const Sphere sphere{first.predicted_positions[16], Eigen::Vector3d::Zero(), 0.2};
+  const Sphere sphere = sphere_ahead_of_first_plan(nmpc);
   const std::vector<Sphere> spheres{sphere};
   const ControlCommand second =
       nmpc.step(cruising(), 0.05, Eigen::Vector3d(kNan, 0.0, 0.0), spheres);
@@ -95,13 +108,9 @@ TEST(NmpcFallback, AShiftedPlanThroughANewSphereIsReplacedByABrakingPlanThatViol
 // clear.) A radius below 0 keeps out of the safety margin alone, as radius 0 does (it was
 // |r + margin|, a keep-out of 2.9 m for r = -3).
 TEST(NmpcObstacles, ANonFiniteSphereIsSkippedAndHidesNoOtherANegativeRadiusCountsAsZero) {
-  NmpcParams p = params(2);
-  p.safety_margin = 0.1;
+  const NmpcParams p = params_with_margin(2);
   Nmpc<ThrustAttitude> reference(ThrustAttitude{}, p);
-  const ControlCommand first = reference.step(cruising(), 0.0, kTarget, {});
-  ASSERT_EQ(first.status, SolverStatus::Converged);
-  // On the plan's path 1.6 m ahead, so that the step must bend or brake.
-  const Sphere real{first.predicted_positions[16], Eigen::Vector3d::Zero(), 0.2};
+  const Sphere real = sphere_ahead_of_first_plan(reference);
   const Sphere nan_radius{Eigen::Vector3d(3.0, 0.0, 5.0), Eigen::Vector3d::Zero(), kNan};
   const Sphere nan_centre{Eigen::Vector3d(kNan, 0.0, 5.0), Eigen::Vector3d::Zero(), 0.5};
   const Sphere nan_velocity{Eigen::Vector3d(3.0, 0.0, 5.0), Eigen::Vector3d(0.0, kNan, 0.0), 0.5};
