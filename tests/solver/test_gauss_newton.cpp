@@ -441,6 +441,7 @@ TEST(GaussNewton, BudgetsAndBadDataEndWithTheirStatus) {
             SolverStatus::Infeasible);
 }
 
+
 /// psi(u) = 1/2 ||u - a||^2 over a box, with no constraints: the two test models below are
 /// this with a quadratic model of their own.
 struct DistanceToTarget {
@@ -501,6 +502,36 @@ struct AscentNewtonModel : DistanceToTarget {
   }
 };
 static_assert(GaussNewtonProblem<AscentNewtonModel>);
+
+// A NaN tolerance or time limit is not a budget: the solve ends NotFinite at once, z untouched
+// (a NaN time limit compared false and never stopped it, a NaN tolerance ran the whole
+// budget). A box with a lower bound of +inf (or an upper one of -inf) has no point: Infeasible.
+TEST(GaussNewton, NanLimitsAreNotFiniteAndABoxWithNoPointIsInfeasible) {
+  AscentNewtonModel problem(Eigen::VectorXd::LinSpaced(6, -0.5, 0.75));
+  GaussNewtonSolver<1, 1> solver(problem.horizon());
+  const Eigen::VectorXd y(0);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const Eigen::VectorXd start = Eigen::VectorXd::Constant(problem.num_variables(), 0.25);
+  for (const PanocLimits& limits : {PanocLimits{nan, 50, 10.0}, PanocLimits{1e-10, 50, nan}}) {
+    Eigen::VectorXd z = start;
+    const PanocStats stats = solver.solve(problem, y, 1.0, z, limits);
+    EXPECT_EQ(stats.status, SolverStatus::NotFinite);
+    EXPECT_EQ(stats.iterations, 0);
+    EXPECT_EQ(z, start);
+  }
+  const double inf = std::numeric_limits<double>::infinity();
+  for (const bool lower : {true, false}) {
+    AscentNewtonModel no_point = problem;
+    (lower ? no_point.lower : no_point.upper).setConstant(lower ? inf : -inf);
+    Eigen::VectorXd z = start;
+    EXPECT_EQ(solver.solve(no_point, y, 1.0, z, PanocLimits{1e-10, 50, 10.0}).status,
+              SolverStatus::Infeasible);
+  }
+  // The same solver, given its box again, still converges.
+  Eigen::VectorXd z = start;
+  EXPECT_EQ(solver.solve(problem, y, 1.0, z, PanocLimits{1e-10, 50, 10.0}).status,
+            SolverStatus::Converged);
+}
 
 // Below the rounding floor: with a tolerance of 0 the residual cannot reach it, and the solve
 // ends when the model's step changes psi by less than its rounding error. That is Stalled,

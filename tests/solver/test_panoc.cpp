@@ -13,6 +13,7 @@
 #include <limits>
 #include <random>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "sidestep/solver/panoc.hpp"
@@ -494,6 +495,61 @@ TEST(Panoc, CrossedBoundsGiveInfeasible) {
   EXPECT_EQ(solver.solve(f, lo, hi, z).status, SolverStatus::Infeasible);
 }
 
+TEST(Panoc, ABoxWithNoPointIsInfeasible) {
+  const Rosenbrock f;
+  const double inf = std::numeric_limits<double>::infinity();
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  PanocSolver solver(2);
+  for (const auto& [lo, hi] : {std::pair{Eigen::Vector2d(inf, 0.0), Eigen::Vector2d(inf, 1.0)},
+                               std::pair{Eigen::Vector2d(-1.0, -inf), Eigen::Vector2d(1.0, -inf)},
+                               std::pair{Eigen::Vector2d(nan, 0.0), Eigen::Vector2d(1.0, 1.0)}}) {
+    Eigen::VectorXd z = Eigen::VectorXd::Zero(2);
+    EXPECT_EQ(solver.solve(f, lo, hi, z).status, SolverStatus::Infeasible);
+    EXPECT_EQ(z, Eigen::Vector2d::Zero());
+  }
+}
+
+// A NaN tolerance or time limit ends the solve at once (NotFinite, z untouched): a NaN time
+// limit compared false and never stopped it, a NaN tolerance ran the whole budget. Limits
+// that are numbers but cannot be met end with their own status.
+TEST(Panoc, NanLimitsAreNotFiniteAndUnmeetableOnesEndWithTheirStatus) {
+  const Rosenbrock f;
+  const Eigen::Vector2d lo(-2.0, -2.0), hi(2.0, 2.0);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  PanocSolver solver(2);
+  const Eigen::Vector2d start(-1.2, 1.0);
+  for (const PanocLimits& limits : {PanocLimits{nan, 100, 1.0}, PanocLimits{1e-8, 100, nan}}) {
+    Eigen::VectorXd z = start;
+    const PanocStats stats = solver.solve(f, lo, hi, z, limits);
+    EXPECT_EQ(stats.status, SolverStatus::NotFinite);
+    EXPECT_EQ(stats.iterations, 0);
+    EXPECT_EQ(stats.gradient_evaluations, 0);
+    EXPECT_EQ(z, start);
+  }
+  Eigen::VectorXd z = start;
+  EXPECT_EQ(solver.solve(f, lo, hi, z, PanocLimits{-1.0, 20, 1.0}).status,
+            SolverStatus::MaxIterations);
+  z = start;
+  EXPECT_EQ(solver.solve(f, lo, hi, z, PanocLimits{1e-8, 100, -1.0}).status,
+            SolverStatus::TimeLimit);
+}
+
+/// phi = 3 whatever z, for the empty problem.
+struct Constant {
+  double cost(ConstVectorRef) const { return 3.0; }
+  double cost_gradient(ConstVectorRef, VectorRef) const { return 3.0; }
+};
+
+TEST(Panoc, AnEmptyProblemConvergesAtOnce) {
+  PanocSolver solver(0);
+  Eigen::VectorXd z(0);
+  const Eigen::VectorXd none(0);
+  const PanocStats stats = solver.solve(Constant{}, none, none, z);
+  EXPECT_EQ(stats.status, SolverStatus::Converged);
+  EXPECT_EQ(stats.residual, 0.0);
+  EXPECT_EQ(stats.cost, 3.0);
+}
+
 TEST(Panoc, RejectsBadParamsAtSetup) {
   PanocParams params;
   params.tolerance = 0.0;
@@ -504,6 +560,13 @@ TEST(Panoc, RejectsBadParamsAtSetup) {
   params = {};
   params.lbfgs_memory = -1;
   EXPECT_THROW(PanocSolver(2, params), std::invalid_argument);
+  // Beyond kMaxLbfgsMemory (a huge value threw bad_alloc sizing the pairs).
+  params.lbfgs_memory = kMaxLbfgsMemory + 1;
+  EXPECT_THROW(PanocSolver(2, params), std::invalid_argument);
+  params.lbfgs_memory = std::numeric_limits<int>::max();
+  EXPECT_THROW(PanocSolver(2, params), std::invalid_argument);
+  params.lbfgs_memory = kMaxLbfgsMemory;
+  EXPECT_NO_THROW(PanocSolver(2, params));
   EXPECT_THROW(PanocSolver(-1), std::invalid_argument);
 }
 

@@ -224,6 +224,7 @@ class GaussNewtonSolver {
     if (z.size() != n || problem.num_variables() != n || !set_box(lower, upper)) {
       return finish(SolverStatus::Infeasible);
     }
+    if (!defined(limits)) return finish(SolverStatus::NotFinite);  // see PanocLimits
     z = z.cwiseMax(lower).cwiseMin(upper);
 
     double psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::Newton);
@@ -403,7 +404,10 @@ class GaussNewtonSolver {
         return false;
       }
     }
-    if (!(lo.array() <= hi.array()).all()) return false;
+    // No point of the box: crossed or NaN bounds, a lower bound of +inf or an upper one of -inf.
+    constexpr double kInf = std::numeric_limits<double>::infinity();
+    if (!(lo.array() <= hi.array()).all() || (lo.array() == kInf).any() || (hi.array() == -kInf).any())
+      return false;
     qp_.set_input_bounds(lo, hi);
     return true;
   }

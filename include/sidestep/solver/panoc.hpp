@@ -80,6 +80,10 @@ concept PanocObjective = requires(const F& f, ConstVectorRef z, VectorRef grad) 
   { f.cost_gradient(z, grad) } -> std::convertible_to<double>;
 };
 
+/// The most L-BFGS pairs PanocParams::lbfgs_memory may ask for: far beyond what pays (OpEn's
+/// default is 10), and low enough that the pairs' workspace is sized without fail.
+inline constexpr int kMaxLbfgsMemory = 1000;
+
 struct PanocParams {
   /// Stop when the fixed-point residual ||z - zbar||_inf / gamma <= tolerance (> 0).
   double tolerance = 1e-5;
@@ -87,7 +91,8 @@ struct PanocParams {
   int max_iterations = 1000;
   /// Wall-clock budget per solve [s] (> 0; infinity for none). Checked every iteration.
   double time_limit = std::numeric_limits<double>::infinity();
-  /// L-BFGS pairs kept (>= 0; 0 gives projected gradient with backtracking).
+  /// L-BFGS pairs kept (in [0, kMaxLbfgsMemory]; 0 gives projected gradient with
+  /// backtracking).
   int lbfgs_memory = Lbfgs::kDefaultMemory;
   /// L-BFGS safeguard: skip pairs with s'y <= lbfgs_curvature_epsilon ||s|| ||y|| (>= 0).
   double lbfgs_curvature_epsilon = Lbfgs::kDefaultCurvatureEpsilon;
@@ -118,7 +123,8 @@ inline void validate(const PanocParams& params) {
   if (!(params.tolerance > 0.0)) fail("tolerance", "> 0", params.tolerance);
   if (params.max_iterations < 0) fail("max_iterations", ">= 0", params.max_iterations);
   if (!(params.time_limit > 0.0)) fail("time_limit", "> 0", params.time_limit);
-  if (params.lbfgs_memory < 0) fail("lbfgs_memory", ">= 0", params.lbfgs_memory);
+  if (params.lbfgs_memory < 0 || params.lbfgs_memory > kMaxLbfgsMemory)
+    fail("lbfgs_memory", "in [0, 1000]", params.lbfgs_memory);
   if (!(params.lbfgs_curvature_epsilon >= 0.0) || !std::isfinite(params.lbfgs_curvature_epsilon))
     fail("lbfgs_curvature_epsilon", "finite and >= 0", params.lbfgs_curvature_epsilon);
   if (!(params.step_size_factor > 0.0 && params.step_size_factor < 1.0))
@@ -136,11 +142,20 @@ inline void validate(const PanocParams& params) {
 
 /// The stopping criteria of one solve, separate from PanocParams so that an outer loop
 /// (the ALM) can pass its own per call without touching the solver's setup.
+/// A solve given a NaN tolerance or time limit ends at once with NotFinite, z unchanged (a
+/// NaN time limit would compare false and never stop the solve, a NaN tolerance never let it
+/// converge). A tolerance <= 0 is not met before the budget, max_iterations <= 0 ends with
+/// MaxIterations and a time limit <= 0 with TimeLimit, after the first evaluation.
 struct PanocLimits {
   double tolerance = 1e-5;  ///< on ||z - zbar||_inf / gamma (> 0)
   int max_iterations = 1000;
   double time_limit = std::numeric_limits<double>::infinity();  ///< [s]
 };
+
+/// Whether a solve can run to `limits` (no NaN in them, see PanocLimits).
+inline bool defined(const PanocLimits& limits) noexcept {
+  return !std::isnan(limits.tolerance) && !std::isnan(limits.time_limit);
+}
 
 /// What a solve may take over from the previous one, for an outer loop solving a sequence
 /// of nearby problems (the ALM's rounds).
@@ -293,10 +308,20 @@ PanocStats PanocSolver::solve(const F& objective, ConstVectorRef lower, ConstVec
   };
 
   const Eigen::Index n = z.size();
-  if (lower.size() != n || upper.size() != n || !(lower.array() <= upper.array()).all()) {
+  // No point of the box: crossed or NaN bounds, a lower bound of +inf or an upper one of -inf.
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  if (lower.size() != n || upper.size() != n || !(lower.array() <= upper.array()).all() ||
+      (lower.array() == kInf).any() || (upper.array() == -kInf).any()) {
     return finish(SolverStatus::Infeasible);
   }
-  if (!z.allFinite()) return finish(SolverStatus::NotFinite);
+  if (!z.allFinite() || !defined(limits)) return finish(SolverStatus::NotFinite);
+  if (n == 0) {
+    // Nothing to choose: the empty point is optimal if phi is finite there.
+    stats.cost = static_cast<double>(objective.cost(z));
+    ++stats.cost_evaluations;
+    stats.residual = 0.0;
+    return finish(std::isfinite(stats.cost) ? SolverStatus::Converged : SolverStatus::NotFinite);
+  }
   if (n != z_.size()) resize(static_cast<int>(n));
   if (!(warm.keep_lbfgs && params_.structured)) lbfgs_.reset();
 
