@@ -169,9 +169,11 @@ ObstacleTracker::ObstacleTracker(const TrackerParams& params, double time)
   assignment_.assign(static_cast<std::size_t>(size), 0);
 }
 
-void ObstacleTracker::reset(double time) {
+bool ObstacleTracker::reset(double time) {
   live_ = 0;
+  if (!std::isfinite(time)) return false;
   time_ = time;
+  return true;
 }
 
 bool ObstacleTracker::predict(double t) {

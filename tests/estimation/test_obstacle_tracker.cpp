@@ -493,6 +493,29 @@ TEST(ObstacleTracker, IgnoresDetectionsNotStampedAtItsTimeAndPredictionsBackward
   EXPECT_DOUBLE_EQ(tracker.time(), 1.0);
 }
 
+TEST(ObstacleTracker, AResetToANonFiniteTimeKeepsItsClockAndStillIgnoresStaleDetections) {
+  ObstacleTracker tracker(tracker_params(0.05, 0.1));
+  const std::vector<ObstacleDetection> now = {{1.0, Eigen::Vector3d(1.0, 0.0, 0.0), 0.5, -1}};
+  const std::vector<ObstacleDetection> stale = {{0.5, Eigen::Vector3d(1.0, 0.0, 0.0), 0.5, -1}};
+  tracker.predict(1.0);
+  tracker.update(now);
+  ASSERT_EQ(tracker.tracks().size(), 1u);
+  // GIVEN a reset to NaN WHEN a detection from another time arrives THEN the clock is still
+  // 1 s and the detection is stale (with a NaN clock every time stamp compared as current)
+  EXPECT_FALSE(tracker.reset(std::numeric_limits<double>::quiet_NaN()));
+  EXPECT_TRUE(tracker.tracks().empty());
+  EXPECT_DOUBLE_EQ(tracker.time(), 1.0);
+  EXPECT_FALSE(tracker.reset(kInf));
+  EXPECT_DOUBLE_EQ(tracker.time(), 1.0);
+  EXPECT_EQ(tracker.update(stale).stale_detections, 1);
+  EXPECT_TRUE(tracker.tracks().empty());
+  // A finite reset moves the clock.
+  EXPECT_TRUE(tracker.reset(0.5));
+  EXPECT_DOUBLE_EQ(tracker.time(), 0.5);
+  EXPECT_EQ(tracker.update(stale).stale_detections, 0);
+  EXPECT_EQ(tracker.tracks().size(), 1u);
+}
+
 bool throws_invalid_argument(const TrackerParams& params) {
   try {
     ObstacleTracker tracker(params);

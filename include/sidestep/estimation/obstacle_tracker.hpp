@@ -153,8 +153,10 @@ class ObstacleTracker {
     return update(detections);
   }
 
-  /// Drops every track (ids keep counting); clock at time (s).
-  void reset(double time = 0.0);
+  /// Drops every track (ids keep counting); clock at time (s). A non-finite time leaves the
+  /// clock where it was and returns false (the tracks are dropped all the same): a NaN clock
+  /// would have taken detections of any time stamp.
+  bool reset(double time = 0.0);
 
   /// Live tracks, in slot order (a new track takes the next free slot, or the slot of the
   /// track it replaced; identify tracks by id); valid until the next predict/update/reset.
