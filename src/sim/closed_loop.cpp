@@ -5,11 +5,13 @@
 #include <vector>
 #include <random>
 #include <stdexcept>
+#include <string>
 
 #include "sidestep/estimation/ekf.hpp"
 #include "sidestep/estimation/obstacle_tracker.hpp"
 #include "sidestep/guidance/obstacle_margins.hpp"
 #include "sidestep/guidance/route_planner.hpp"
+#include "sidestep/io/scenario_loader.hpp"  // kMaxSteps
 #include "sidestep/model/discrete_model.hpp"
 #include "sidestep/sim/controller_factory.hpp"
 #include "sidestep/sim/gnss_sensor.hpp"
@@ -52,6 +54,15 @@ Model make_model() {
 
 template <class Model>
 RunResult run_closed_loop(const Scenario& s, const std::atomic<bool>* cancel) {
+  // An in-memory scenario may not have been through the loader's checks: a count of steps
+  // it would refuse is not sized (a NaN duration cast to int was undefined behaviour).
+  const int steps = s.steps();
+  constexpr long kMaxSteps = scenario_limits::kMaxSteps;
+  if (steps < 0 || steps > kMaxSteps) {
+    throw std::invalid_argument("simulate: duration / dt must give 0 to " + std::to_string(kMaxSteps) +
+                                " steps (duration " + std::to_string(s.duration) + " s, dt " +
+                                std::to_string(s.dt) + " s)");
+  }
   using State = typename Model::State;
   const Model model = make_model<Model>();
   // The filter predicts with the controller's model equations, but integrated accurately
@@ -63,7 +74,6 @@ RunResult run_closed_loop(const Scenario& s, const std::atomic<bool>* cancel) {
   const DiscreteModel<Model> filter_model(model, kFilterIntegrator, s.dt);
   std::unique_ptr<Controller<Model>> controller = make_controller<Model>(s);
 
-  const int steps = s.steps();
   const int n_obstacles = static_cast<int>(s.obstacles.size());
   RunResult result;
   RunLog& log = result.log;

@@ -7,8 +7,10 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <stdexcept>
 #include <string>
 
+#include "sidestep/guidance/route_planner.hpp"
 #include "sidestep/io/scenario_loader.hpp"
 #include "sidestep/sim/closed_loop.hpp"
 
@@ -342,6 +344,28 @@ TEST(ClosedLoop, ADifferentSeedGivesADifferentNoisyFlight) {
   EXPECT_NE(a.log.steps.back().position, b.log.steps.back().position);
   EXPECT_TRUE(b.summary.reached);
   EXPECT_FALSE(b.summary.collision);
+}
+
+// An in-memory scenario (the library's and Python's callers build them) that the loader
+// would refuse for its step count is refused by simulate with what is wrong, not sized: a
+// NaN duration cast to int was undefined behaviour, a huge one a failed allocation.
+TEST(ClosedLoop, ADurationThatGivesNoStepCountIsRefusedBeforeAnythingIsSized) {
+  Scenario s = load("linear-free");
+  ASSERT_EQ(s.steps(), static_cast<int>(s.duration / s.dt + 0.5));
+  for (const double duration : {std::numeric_limits<double>::quiet_NaN(), -1.0, 1e12,
+                                std::numeric_limits<double>::infinity()}) {
+    s.duration = duration;
+    SCOPED_TRACE(duration);
+    EXPECT_THROW(simulate(s), std::invalid_argument);
+  }
+  s.duration = 2e6 * s.dt;  // within int, beyond kMaxSteps
+  EXPECT_EQ(s.steps(), 2000000);
+  EXPECT_THROW(simulate(s), std::invalid_argument);
+  s.duration = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(s.steps(), -1);
+  s.duration = 1.0;
+  s.dt = 0.0;  // 1 / 0 = inf
+  EXPECT_EQ(s.steps(), -1);
 }
 
 }  // namespace

@@ -118,8 +118,12 @@ struct Scenario {
   GuidanceConfig guidance{};
   SimulationConfig simulation{};
 
-  /// K = duration / dt rounded to the nearest integer (SPEC 5).
-  int steps() const { return static_cast<int>(duration / dt + 0.5); }
+  /// K = duration / dt rounded to the nearest integer (SPEC 5); -1 when that is no count of
+  /// steps (a NaN, a negative quotient or one beyond int), which the loader never gives.
+  int steps() const {
+    const double k = duration / dt + 0.5;
+    return k >= 0.0 && k < 2147483647.0 ? static_cast<int>(k) : -1;
+  }
 };
 
 }  // namespace sidestep
