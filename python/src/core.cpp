@@ -151,6 +151,7 @@ py::dict scenario_to_dict(const Scenario& s) {
   guidance["type"] = s.guidance.type == GuidanceKind::Route ? "route" : "none";
   guidance["speed"] = s.guidance.speed;
   guidance["deceleration"] = s.guidance.deceleration;
+  guidance["max_search_work"] = s.guidance.max_search_work;
   d["guidance"] = guidance;
   py::dict simulation;
   simulation["substeps"] = s.simulation.substeps;

@@ -52,6 +52,9 @@ Model make_model() {
   return Model{};
 }
 
+static_assert(GuidanceConfig{}.max_search_work == RoutePlannerParams{}.max_search_work,
+              "the scenario's default route budget is the planner's");
+
 template <class Model>
 RunResult run_closed_loop(const Scenario& s, const std::atomic<bool>* cancel) {
   // An in-memory scenario may not have been through the loader's checks: a count of steps
@@ -151,6 +154,7 @@ RunResult run_closed_loop(const Scenario& s, const std::atomic<bool>* cancel) {
     route_params.inflation = s.safety_margin + 0.3;  // keep the route off the NMPC's constraint
     route_params.max_spheres = sphere_capacity;
     route_params.lookahead = s.controller.horizon * s.dt;
+    route_params.max_search_work = s.guidance.max_search_work;
     planner.emplace(route_params);
   }
 

@@ -1194,11 +1194,19 @@ TEST(ScenarioLoader, GuidanceDefaultsToARouteAndRejectsBadValues) {
   EXPECT_EQ(defaults.guidance.type, GuidanceKind::Route);
   EXPECT_DOUBLE_EQ(defaults.guidance.speed, 3.0);
   EXPECT_DOUBLE_EQ(defaults.guidance.deceleration, 2.0);
-  const Scenario off =
-      parse_scenario(base_with("guidance", "guidance: {type: none, speed: 2.5, deceleration: 0}\n"));
+  EXPECT_EQ(defaults.guidance.max_search_work, 10'000'000);
+  const Scenario off = parse_scenario(base_with(
+      "guidance", "guidance: {type: none, speed: 2.5, deceleration: 0, max_search_work: 4e8}\n"));
   EXPECT_EQ(off.guidance.type, GuidanceKind::None);
   EXPECT_DOUBLE_EQ(off.guidance.speed, 2.5);
   EXPECT_DOUBLE_EQ(off.guidance.deceleration, 0.0);
+  EXPECT_EQ(off.guidance.max_search_work, 400'000'000);
+  for (const char* bad : {"999", "1.5e10", "1500.5", "-1", "a lot"}) {
+    const std::string text = std::string("guidance: {max_search_work: ") + bad + "}\n";
+    const auto work_issues = issues_of(base_with("guidance", text));
+    SCOPED_TRACE(text);
+    EXPECT_FALSE(issue_at(work_issues, "guidance.max_search_work").message.empty());
+  }
   const auto issues =
       issues_of(base_with("guidance", "guidance: {type: astar, speed: 0, deceleration: -1}\n"));
   EXPECT_NE(issue_at(issues, "guidance.type").message.find("route"), std::string::npos);

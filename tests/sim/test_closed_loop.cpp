@@ -275,6 +275,48 @@ TEST(ClosedLoop, GuidanceShortensTheFlightAroundASphereOnTheLine) {
   EXPECT_LT(guided.summary.path_length, alone.summary.path_length - 1.0);
 }
 
+// guidance.max_search_work reaches the planner. The least budget the loader takes cannot
+// route round the one sphere (the planner set up as the simulator sets it up runs out), and
+// the flight differs: the references run along the straight line, the NMPC's constraints
+// alone keep the drone out, still safely. A budget far above what the route costs flies the
+// default's flight exactly.
+TEST(ClosedLoop, TheRouteBudgetOfTheScenarioIsThePlannersBudget) {
+  Scenario s = load("sphere-on-line");
+  ASSERT_EQ(s.guidance.type, GuidanceKind::Route);
+  const auto planner_with = [&](long long budget) {
+    RoutePlannerParams params;
+    params.inflation = s.safety_margin + 0.3;  // as closed_loop.cpp
+    params.max_spheres = std::max(1, static_cast<int>(s.obstacles.size()));
+    params.lookahead = s.controller.horizon * s.dt;
+    params.max_search_work = budget;
+    RoutePlanner planner(params);
+    planner.plan(s.start_position, s.target_position, s.obstacles, 0.0);
+    return planner.stats();
+  };
+  ASSERT_EQ(planner_with(s.guidance.max_search_work).status, RouteStatus::Planned);
+  const RoutePlannerStats starved_plan = planner_with(scenario_limits::kMinRouteSearchWork);
+  ASSERT_TRUE(starved_plan.search_exhausted);
+  ASSERT_EQ(starved_plan.status, RouteStatus::NoPath);
+
+  const RunResult guided = simulate(s);
+  s.guidance.max_search_work = scenario_limits::kMaxRouteSearchWork;
+  const RunResult ample = simulate(s);
+  ASSERT_EQ(ample.log.steps.size(), guided.log.steps.size());
+  for (std::size_t k = 0; k < guided.log.steps.size(); ++k) {
+    ASSERT_EQ(ample.log.steps[k].position, guided.log.steps[k].position) << "step " << k;
+  }
+  s.guidance.max_search_work = scenario_limits::kMinRouteSearchWork;
+  const RunResult starved = simulate(s);
+  EXPECT_TRUE(starved.summary.reached);
+  EXPECT_FALSE(starved.summary.collision);
+  double largest_difference = 0.0;
+  for (std::size_t k = 0; k < guided.log.steps.size(); ++k) {
+    largest_difference = std::max(
+        largest_difference, (starved.log.steps[k].position - guided.log.steps[k].position).norm());
+  }
+  EXPECT_GT(largest_difference, 0.1);
+}
+
 TEST(ClosedLoop, NonlinearFreeReachesItsTargetAndStaysThere) {
   const Scenario s = load("nonlinear-free");
   const RunResult run = simulate(s);

@@ -90,6 +90,11 @@ struct GuidanceConfig {
   /// (RoutePlanner::reference), so the NMPC's short horizon brings the drone in without an
   /// overshoot; 0 keeps `speed` up to the target.
   double deceleration = 2.0;
+  /// Work one route search may spend per control step (RoutePlannerParams::max_search_work,
+  /// whose default this is; guidance/route_planner.hpp has the units): a dense field whose
+  /// route needs more gets the straight reference. Larger budgets plan such fields, at their
+  /// cost in solve_ms.
+  long long max_search_work = 10'000'000;
 };
 
 struct SimulationConfig {

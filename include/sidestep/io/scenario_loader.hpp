@@ -43,6 +43,10 @@ inline constexpr double kMaxLoggedPositions = 5e7;
 inline constexpr int kMaxSubsteps = 1000;             ///< simulation.substeps (truth RK4 steps per dt)
 inline constexpr double kMaxGuidanceSpeed = 100.0;   ///< guidance.speed (m/s)
 inline constexpr double kMaxGuidanceDeceleration = 100.0;  ///< guidance.deceleration (m/s^2)
+/// guidance.max_search_work, in [kMinRouteSearchWork, kMaxRouteSearchWork] (work units; at
+/// 1-3 ns a unit the largest is up to ~30 s of planning per step, the smallest ~1 us).
+inline constexpr long long kMinRouteSearchWork = 1000;
+inline constexpr long long kMaxRouteSearchWork = 10'000'000'000;
 inline constexpr int kMaxSolverIterations = 1000000;  ///< controller.solver.max_iterations
 inline constexpr int kMaxGnssIntervals = 1000;        ///< entries of gnss.outages, and of gnss.glitches
 
