@@ -132,6 +132,20 @@ describe('report.html of each seed scenario', () => {
         assert.match(badges, summary.reached ? /Reached the target/ : /not reach|Left the target/);
         if (scenario.obstacles.length > 0) assert.match(badges, summary.collision ? /Collision/ : /No collision/);
 
+        // The summary table counts the steps of each status word, as trajectory.csv has them,
+        // and the fallbacks as summary.json does.
+        const cells = await page.locator('table.summary-table tr').evaluateAll((rows) =>
+          Object.fromEntries(rows.filter((r) => r.cells.length === 2).map((r) => [r.cells[0].textContent, r.cells[1].textContent])));
+        const counts = {};
+        for (const word of csv.col('status')) counts[word] = (counts[word] || 0) + 1;
+        const shown = Object.fromEntries(Object.entries(cells).filter(([label]) => label.startsWith('status '))
+          .map(([label, n]) => [label.slice('status '.length), Number(n)]));
+        assert.deepEqual(shown, counts, JSON.stringify(cells));
+        if (summary.fallbacks) {
+          assert.equal(cells['fallbacks shifted / braking'], `${summary.fallbacks.shifted_plan} / ${summary.fallbacks.braking}`);
+          assert.equal(cells['time limit hits'], String(summary.time_limit_hits));
+        }
+
         // The legend names what the scene draws, and only that.
         const legendText = await page.locator('.legend').innerText();
         const rejectedFixes = csv.header.includes('gnss_accepted') && csv.col('gnss_accepted').some((v) => v === '0');

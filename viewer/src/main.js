@@ -42,7 +42,14 @@ function warningList(summary) {
   return el('ul', { class: 'warnings', id: 'warnings' }, ...warnings.map((text) => el('li', { text: `warning: ${text}` })));
 }
 
-function summaryTable(summary, scenario) {
+/** [status, steps] for each status word of the run, the most frequent first. */
+function statusCounts(status) {
+  const counts = new Map();
+  for (const word of status || []) counts.set(word, (counts.get(word) || 0) + 1);
+  return [...counts].sort((a, b) => b[1] - a[1] || (a[0] < b[0] ? -1 : 1));
+}
+
+function summaryTable(summary, scenario, run) {
   const table = el('table', { class: 'summary-table' });
   const section = (title) => table.append(el('tr', {}, el('th', { colspan: '2', class: 'section', text: title })));
   const row = (label, value, title = '') => table.append(el('tr', { title }, el('td', { text: label }), el('td', { class: 'num', text: value })));
@@ -61,6 +68,12 @@ function summaryTable(summary, scenario) {
   row('solve time max', fmt(summary.solve_time_ms.max, 3, 'ms'));
   row('deadline misses', String(summary.deadline_misses), `steps with solve time > dt = ${scenario.dt * 1000} ms`);
   if (summary.steps_not_converged !== undefined) row('steps not converged', String(summary.steps_not_converged));
+  for (const [status, n] of statusCounts(run.status)) row(`status ${status}`, String(n), 'steps with this status (trajectory.csv)');
+  if (summary.fallbacks) {
+    row('fallbacks shifted / braking', `${summary.fallbacks.shifted_plan} / ${summary.fallbacks.braking}`,
+      'what replaced a failed solve (status fallback): the previous plan shifted, or a braking plan');
+  }
+  if (summary.time_limit_hits !== undefined) row('time limit hits', String(summary.time_limit_hits), 'solves stopped by the solver\'s time limit');
   row('input bound violations', String(summary.input_bound_violations));
   if (summary.max_constraint_violation !== undefined) row('max constraint violation', summary.max_constraint_violation.toExponential(2) + ' m²');
   const e = summary.estimation;
@@ -134,7 +147,7 @@ function renderReport(root, data) {
   const now = el('div', { class: 'now', id: 'now' });
 
   const stage = el('section', { class: 'stage' }, el('div', { class: 'view-wrap' }, view, legend(run)), controls, help);
-  const side = el('aside', { class: 'side' }, el('h2', { text: 'At the slider' }), now, el('h2', { text: 'Summary' }), summaryTable(run.summary, s));
+  const side = el('aside', { class: 'side' }, el('h2', { text: 'At the slider' }), now, el('h2', { text: 'Summary' }), summaryTable(run.summary, s, run));
   const plots = el('div', { class: 'plots', id: 'plots' });
   root.append(header, el('main', { class: 'layout' }, stage, side),
     el('h2', { class: 'plots-title', text: 'Plots (click one to move the replay there)' }), plots,
