@@ -168,6 +168,11 @@ describe('report.html of each seed scenario', () => {
           assert.ok(byId[id], `no ${id} plot`);
         }
         assert.equal(byId['position-x'].series[0].points, K);
+        for (const [a, column] of ['px', 'py', 'pz'].entries()) {
+          const truth = csv.col(column).map(Number);
+          const { yRange } = byId[`position-${'xyz'[a]}`];
+          assert.ok(yRange[0] <= Math.min(...truth) && yRange[1] >= Math.max(...truth), `${column}: range ${yRange}`);
+        }
         assert.equal(byId['solve-time'].series[0].points, K);
         const fixes = csv.col('gnss_px').filter((v) => v !== '').length;
         if (scenario.estimator.type === 'ekf') {
@@ -296,6 +301,20 @@ test('a diverged run in an odd folder: warnings shown, no error at any step, a w
     const plots = await page.evaluate(() => window.sidestep.plots());
     const nisPlot = plots.find((p) => p.id === 'nis');
     assert.ok(nisPlot && nisPlot.points === K, 'no NIS plot');
+    // The diverged filter's 3-sigma band (up to ~1e15 m) does not set the position charts'
+    // range: the truth, the estimate and the fixes do, and the band shows as far as one span
+    // of them beyond.
+    const trajectory = readCsv(path.join(dir, 'trajectory.csv'));
+    for (const axis of ['x', 'y', 'z']) {
+      const values = [`p${axis}`, `est_p${axis}`, `gnss_p${axis}`].flatMap((c) => trajectory.col(c))
+        .filter((v) => v !== '').map(Number).filter(Number.isFinite);
+      const lo = Math.min(...values), hi = Math.max(...values), span = Math.max(hi - lo, 1);
+      const band = trajectory.col(`est_std_p${axis}`).filter((v) => v !== '').map(Number).filter(Number.isFinite);
+      assert.ok(Math.max(...band) > 100 * span, `the band is no longer wide (${Math.max(...band)} m against ${span} m)`);
+      const { yRange } = plots.find((p) => p.id === `position-${axis}`);
+      assert.ok(yRange[0] <= lo && yRange[1] >= hi, `position-${axis} range ${yRange} leaves out ${lo}..${hi}`);
+      assert.ok(yRange[1] - yRange[0] <= 3.5 * span, `position-${axis} range ${yRange} for values ${lo}..${hi}`);
+    }
     await page.screenshot({ path: path.join(artifacts, 'diverged.png'), fullPage: true });
     assert.deepEqual(problems, []);
   } finally {

@@ -28,6 +28,46 @@ const dotSeries = (label, stroke, size = 4) => ({
   points: { show: true, size, stroke, fill: stroke },
 });
 
+/** [min, max] of the finite values of some arrays (null when there are none). */
+function extent(arrays) {
+  let lo = Infinity, hi = -Infinity;
+  for (const values of arrays) {
+    for (const v of values) {
+      if (v === null || v === undefined || !Number.isFinite(v)) continue;
+      if (v < lo) lo = v;
+      if (v > hi) hi = v;
+    }
+  }
+  return lo <= hi ? [lo, hi] : null;
+}
+
+/**
+ * The y range of a position plot (data: [t, truth, estimate, +3σ, −3σ, GNSS] or fewer): the
+ * values, and the 3-sigma band as far as one span of them beyond (a diverged filter's band of
+ * 1e15 m made the truth a flat line), with a margin of 5 %.
+ */
+function positionRange(data) {
+  const hasBand = data.length >= 5;
+  const values = extent(hasBand ? [data[1], data[2], ...data.slice(5)] : data.slice(1));
+  if (!values) return null;
+  const span = Math.max(values[1] - values[0], 1);
+  const band = hasBand ? extent([data[3], data[4]]) : null;
+  let lo = values[0], hi = values[1];
+  if (band) {
+    lo = Math.max(Math.min(lo, band[0]), values[0] - span);
+    hi = Math.min(Math.max(hi, band[1]), values[1] + span);
+  }
+  const pad = 0.05 * (hi - lo);
+  return [lo - pad, hi + pad];
+}
+
+/** Width of a y axis for its tick labels (a fixed width cut "10,000" to "0,000"). */
+function axisSize(self, values) {
+  if (!values) return 52;
+  const longest = values.reduce((n, v) => Math.max(n, String(v).length), 0);
+  return Math.max(52, 14 + 7 * longest);
+}
+
 /** The plots to draw for a run: [{ id, title, unit, series: [...], data: [t, ...], ... }]. */
 export function plotSpecs(run) {
   const K = run.K;
@@ -60,7 +100,7 @@ export function plotSpecs(run) {
       series.push(dotSeries('GNSS fix', COLORS.gnss, 3));
       data.push(toArray(run.gnss[a]));
     }
-    specs.push({ id: `position-${axis}`, title: `Position ${axis}`, unit: 'm', series, data, bands });
+    specs.push({ id: `position-${axis}`, title: `Position ${axis}`, unit: 'm', series, data, bands, yRange: positionRange(data) });
   });
 
   specs.push({
@@ -163,8 +203,8 @@ export class LinkedPlots {
         height: 190,
         cursor: { sync: { key: sync.key }, drag: { x: false, y: false } },
         legend: { live: true },
-        scales: { x: { time: false }, y: spec.log ? { distr: 3 } : {} },
-        axes: [{ label: 't [s]', labelSize: 14, size: 34 }, { size: 52 }],
+        scales: { x: { time: false }, y: spec.log ? { distr: 3 } : spec.yRange ? { range: () => spec.yRange } : {} },
+        axes: [{ label: 't [s]', labelSize: 14, size: 34 }, { size: axisSize }],
         series: [{ label: 't', value: (u, v) => (v == null ? '–' : v.toFixed(2)) }, ...spec.series],
         bands: spec.bands || [],
       };
@@ -209,6 +249,7 @@ export class LinkedPlots {
         return { label: series.label, points: values.length, min: values.reduce((a, b) => Math.min(a, b), Infinity) };
       }),
       markerX: chart.valToPos(this.time, 'x'),
+      yRange: [chart.scales.y.min, chart.scales.y.max],
     }));
   }
 }
