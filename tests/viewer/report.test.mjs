@@ -282,6 +282,9 @@ test('a diverged run in an odd folder: warnings shown, no error at any step, a w
   // The controller no longer records a plan of NaN here (the filter keeps a finite estimate
   // through an overflowing prediction), but a diverged solve still can: from step 7 on, the
   // plan is made NaN by hand and the report rebuilt from the folder, as `sidestep report` does.
+  // And a largest constraint violation that is not a number (summary.json's null), which
+  // the summary table once called toExponential on and the page never finished drawing.
+  writeFileSync(path.join(dir, 'summary.json'), `${JSON.stringify({ ...summary, max_constraint_violation: null }, null, 2)}\n`);
   const horizonFile = path.join(dir, 'horizon.csv');
   const [header, ...planRows] = readFileSync(horizonFile, 'utf8').trimEnd().split('\n');
   assert.ok(planRows.length > 8, `${planRows.length} plan rows`);

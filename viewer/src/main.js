@@ -75,7 +75,11 @@ function summaryTable(summary, scenario, run) {
   }
   if (summary.time_limit_hits !== undefined) row('time limit hits', String(summary.time_limit_hits), 'solves stopped by the solver\'s time limit');
   row('input bound violations', String(summary.input_bound_violations));
-  if (summary.max_constraint_violation !== undefined) row('max constraint violation', summary.max_constraint_violation.toExponential(2) + ' m²');
+  if (summary.max_constraint_violation !== undefined) {
+    // null: not a number (a run whose plans were NaN, e.g. from a runaway estimate).
+    const violation = summary.max_constraint_violation;
+    row('max constraint violation', violation === null ? '–' : `${violation.toExponential(2)} m²`);
+  }
   const e = summary.estimation;
   if (e) {
     section('Estimation (EKF on GNSS)');
