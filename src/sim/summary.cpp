@@ -79,6 +79,12 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
                                    r.est_position_std.allFinite());
       })) {
     diverged("estimator: the filter's estimate", *row);
+  } else if (const StepRecord* row = first_not_finite([](const StepRecord& r) {
+               return !r.has_estimate || std::isfinite(r.nees);
+             })) {
+    // A finite estimate whose NEES overflows: the filter's state or covariance has run away
+    // (the attitude of an unstable Euler prediction, which no position fix observes).
+    diverged("estimator: the filter's NEES", *row);
   }
 
   std::size_t reach_index = log.steps.size() - 1;

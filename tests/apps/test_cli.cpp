@@ -658,14 +658,15 @@ TEST_F(Cli, TargetInsideASafetyShellIsAWarningAndTheRunStillFlies) {
 }
 
 // dt = 10 s for a 0.5 s attitude loop: a warning at validation (the Euler prediction is
-// unstable), and after the flight another naming where the filter's estimate stopped being
-// finite, on stderr and in summary.json.
+// unstable), and after the flight another naming where the filter stopped being finite (its
+// attitude runs away, unobserved by the fixes, until the NEES overflows at ~t = 410 s; the
+// position, restarted from the fixes, stays finite), on stderr and in summary.json.
 TEST_F(Cli, ADivergingRunIsAWarningAtLoadAndAfterTheFlight) {
   const fs::path scenario = write("coarse.yaml", R"(
 name: coarse
 model: thrust_attitude
 dt: 10
-duration: 200
+duration: 800
 start: {position: [0, -2, 1], velocity: [0.2, 0.2, 0.1], attitude: [1.0, 0.5]}
 target: {position: [2, 10, 5], tolerance: 0.2}
 controller: {type: nmpc, horizon: 14}
@@ -677,7 +678,7 @@ estimator: {type: ekf, process_noise: 0.1, gnss: {rate: 20.0, sigma: 0.1}}
   EXPECT_NE(ran.err.find("warning: " + scenario.string() + ": dt: above 1 s, where the euler prediction"),
             std::string::npos)
       << ran.err;
-  const std::string diverged = "estimator: the filter's estimate is not finite from t = ";
+  const std::string diverged = "estimator: the filter's NEES is not finite from t = ";
   EXPECT_NE(ran.err.find("warning: " + scenario.string() + ": " + diverged), std::string::npos) << ran.err;
   const nlohmann::json summary = nlohmann::json::parse(read_text(out / "coarse" / "summary.json"));
   ASSERT_EQ(summary["warnings"].size(), 2u) << summary.dump();

@@ -614,6 +614,47 @@ TEST(Ekf, APredictionThatIsNotFiniteKeepsTheStateAndGrowsTheCovariance) {
   EXPECT_TRUE(ekf.state().allFinite());
 }
 
+// A covariance that has lost its meaning (handed in here: a NaN entry, a negative variance;
+// in flight, the rounding of an enormous prior) restarts the filter at the next fix: the
+// position from the fix with its variance, every other variance at its initial value, no
+// correlations, the velocity and attitude estimates kept. Before, the NaN made every
+// innovation covariance fail to factorise, and every later fix was ignored.
+TEST(Ekf, ACovarianceThatLostItsMeaningRestartsTheFilterFromTheNextFix) {
+  const DiscreteModel<ThrustAttitude> model(ThrustAttitude{}, Integrator::Euler, kDt);
+  const EkfParams params;
+  TaState x;
+  x << 1.0, 2.0, 3.0, 0.4, -0.2, 0.1, 0.05, -0.03;
+  TaMatrix with_nan = coupled_covariance<8>(3);
+  with_nan(4, 1) = with_nan(1, 4) = std::numeric_limits<double>::quiet_NaN();
+  TaMatrix negative = coupled_covariance<8>(3);
+  negative(7, 7) = -1e-3;
+  for (const TaMatrix& broken : {with_nan, negative}) {
+    Ekf<ThrustAttitude> ekf(model, params);
+    ekf.reset(x, broken);
+    GnssFix fix;
+    fix.position = Eigen::Vector3d(1.2, 1.9, 3.1);
+    fix.sigma = 0.3;
+    const EkfUpdateResult restarted = ekf.update_position(fix);
+    EXPECT_TRUE(restarted.reset);
+    EXPECT_FALSE(restarted.accepted);
+    EXPECT_EQ(ekf.reset_count(), 1);
+    EXPECT_EQ(Eigen::Vector3d(ekf.state().head<3>()), fix.position);
+    EXPECT_EQ(TaState(ekf.state()).tail<5>(), x.tail<5>());
+    TaState variances;
+    const double velocity_variance = params.initial_std_velocity * params.initial_std_velocity;
+    const double attitude_variance = params.initial_std_attitude * params.initial_std_attitude;
+    variances << 0.09, 0.09, 0.09, Eigen::Vector3d::Constant(velocity_variance),
+        Eigen::Vector2d::Constant(attitude_variance);
+    EXPECT_LT((ekf.covariance() - TaMatrix(variances.asDiagonal())).cwiseAbs().maxCoeff(), 1e-15);
+    // The filter carries on: it predicts and fuses the next fix as usual.
+    EXPECT_TRUE(ekf.predict(ThrustAttitude{}.hover_input()));
+    fix.position += Eigen::Vector3d(0.02, -0.01, 0.0);
+    EXPECT_TRUE(ekf.update_position(fix).accepted);
+    EXPECT_TRUE(ekf.covariance().allFinite());
+    EXPECT_GT(min_symmetric_eigenvalue(ekf.covariance()), 0.0);
+  }
+}
+
 TEST(Ekf, RejectsBadParametersAtSetup) {
   const DiscreteModel<ThrustAttitude> model(ThrustAttitude{}, Integrator::Euler, kDt);
   EkfParams negative_noise;

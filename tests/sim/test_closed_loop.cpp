@@ -388,6 +388,26 @@ TEST(ClosedLoop, ADifferentSeedGivesADifferentNoisyFlight) {
   EXPECT_FALSE(b.summary.collision);
 }
 
+// dt = 10 s for a 0.5 s attitude loop (the loader warns: the Euler prediction is unstable).
+// The filter's covariance loses its meaning within seconds (rounding at ~1e30); it restarts
+// from the next fix each time, so the position estimate stays on the fixes. Before, it was
+// NaN from t = 80 s and every later fix was ignored: the estimate stayed 211 km off.
+TEST(ClosedLoop, AFilterWhoseCovarianceBreaksKeepsItsPositionOnTheFixes) {
+  Scenario s = load("static-obstacle");
+  s.dt = 10.0;
+  s.duration = 1000.0;
+  const RunResult run = simulate(s);
+  ASSERT_EQ(run.log.steps.size(), 100u);
+  double worst = 0.0;
+  for (const StepRecord& row : run.log.steps) {
+    ASSERT_TRUE(row.est_position.allFinite()) << "t = " << row.t;
+    ASSERT_TRUE(row.est_position_std.allFinite()) << "t = " << row.t;
+    if (row.t >= 30.0) worst = std::max(worst, (row.est_position - row.position).norm());
+  }
+  EXPECT_LT(worst, 1.0);
+  EXPECT_GT(run.summary.estimation->filter_resets, 1);
+}
+
 // An in-memory scenario (the library's and Python's callers build them) that the loader
 // would refuse for its step count is refused by simulate with what is wrong, not sized: a
 // NaN duration cast to int was undefined behaviour, a huge one a failed allocation.

@@ -57,8 +57,8 @@ TEST(Summary, TimeToTargetPathLengthAndFinalErrorFollowSpecDefinitions) {
   EXPECT_FALSE(s.estimation.has_value());
 }
 
-// A log whose true state or estimate stops being finite gets a warning naming the first such
-// step (the run diverged); a finite log gets none.
+// A log whose true state, estimate or NEES stops being finite gets a warning naming the first
+// such step (the run diverged); a finite log gets none.
 TEST(Summary, ANonFiniteStateOrEstimateIsAWarningNamingItsFirstStep) {
   EXPECT_TRUE(summarize(straight_line_scenario(), straight_line_log()).warnings.empty());
 
@@ -84,6 +84,19 @@ TEST(Summary, ANonFiniteStateOrEstimateIsAWarningNamingItsFirstStep) {
   EXPECT_EQ(estimate.warnings[0].rfind("estimator: the filter's estimate is not finite from t = 2 s (step k = 2 of 5)", 0),
             0u)
       << estimate.warnings[0];
+
+  // A finite estimate whose NEES overflowed (a state or covariance run away) is one too.
+  RunLog runaway = straight_line_log();
+  for (StepRecord& row : runaway.steps) {
+    row.has_estimate = true;
+    row.est_position = row.position;
+    row.nees = 8.0;
+  }
+  runaway.steps[3].nees = std::numeric_limits<double>::infinity();
+  const RunSummary nees = summarize(straight_line_scenario(), runaway);
+  ASSERT_EQ(nees.warnings.size(), 1u);
+  EXPECT_EQ(nees.warnings[0].rfind("estimator: the filter's NEES is not finite from t = 3 s (step k = 3 of 5)", 0), 0u)
+      << nees.warnings[0];
 }
 
 // summary.warnings holds the scenario's warnings first, then the flight's; scenario_warnings

@@ -282,6 +282,25 @@ test('a diverged run in an odd folder: warnings shown, no error at any step, a w
   // The controller no longer records a plan of NaN here (the filter keeps a finite estimate
   // through an overflowing prediction), but a diverged solve still can: from step 7 on, the
   // plan is made NaN by hand and the report rebuilt from the folder, as `sidestep report` does.
+  // Likewise the filter's figures, which the filter now keeps finite (it restarts from a fix
+  // once its covariance loses its meaning) but a diverged filter still gives: a 3-sigma band of
+  // 1e15 m at steps 3-6, an estimate of NaN over the last 40 steps, a NIS of 1e-26.
+  const trajectoryFile = path.join(dir, 'trajectory.csv');
+  const [trajectoryHeader, ...trajectoryRows] = readFileSync(trajectoryFile, 'utf8').trimEnd().split('\n');
+  const columns = trajectoryHeader.split(',');
+  const doctored = trajectoryRows.map((line, k) => {
+    const row = line.split(',');
+    for (const axis of ['x', 'y', 'z']) {
+      if (k >= 3 && k <= 6) row[columns.indexOf(`est_std_p${axis}`)] = '1e15';
+      if (k >= trajectoryRows.length - 40) {
+        row[columns.indexOf(`est_p${axis}`)] = 'nan';
+        row[columns.indexOf(`est_std_p${axis}`)] = 'nan';
+      }
+    }
+    if (k === 1) row[columns.indexOf('nis')] = '1e-26';
+    return row.join(',');
+  });
+  writeFileSync(trajectoryFile, `${[trajectoryHeader, ...doctored].join('\n')}\n`);
   // And a largest constraint violation that is not a number (summary.json's null), which
   // the summary table once called toExponential on and the page never finished drawing.
   writeFileSync(path.join(dir, 'summary.json'), `${JSON.stringify({ ...summary, max_constraint_violation: null }, null, 2)}\n`);

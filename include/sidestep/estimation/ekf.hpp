@@ -36,6 +36,14 @@
 // (drag bounds the velocity variance) and ~22 s with them. The reset timeout (a few s) acts
 // long before either; tests/estimation/test_ekf_gnss.cpp checks the 2 s case.
 //
+// A covariance that has lost its meaning (a non-finite entry, or a variance that rounding
+// made <= 0: the Joseph update of a prior of ~1e30 m^2 down to a fix's 0.01 m^2 cancels to
+// noise) is restarted at the next valid fix: p = z, P_pp = R, every other variance at its
+// initial value, no correlations (the velocity, attitude and wind estimates are kept), and
+// reported as a reset. Before, its NaN made every later innovation covariance fail to
+// factorise and the filter ignored all fixes for good (a run at dt = 10 s, whose Euler
+// prediction diverges, kept an estimate 211 km from the truth for 2900 s).
+//
 // Allocation-free: every matrix is fixed-size (nz = nx + 3 = 9 or 11) and the 3x3
 // innovation covariance is factorised with a fixed-size LLT. No step throws.
 
@@ -85,7 +93,8 @@ struct GnssFix {
 struct EkfUpdateResult {
   bool accepted = false;  ///< the fix passed the gate and was fused (x and P updated)
   /// The fix failed the gate after reset_after s without an accepted fix, and the position
-  /// was reset to it (accepted stays false).
+  /// was reset to it (accepted stays false); or the covariance had lost its meaning and the
+  /// filter restarted from the fix (see the top).
   bool reset = false;
   /// nu = z - p_predicted (m), before any update or reset; zero when the fix was invalid or
   /// not finite.
@@ -237,7 +246,12 @@ class Ekf {
     Eigen::Matrix3d innovation_cov = p_ht.template topRows<3>();
     innovation_cov.diagonal().array() += variance;
     const Eigen::LLT<Eigen::Matrix3d> s_factor(innovation_cov);
-    if (s_factor.info() != Eigen::Success) return result;
+    // S = H P H' + R is positive definite for a meaningful P.
+    if (s_factor.info() != Eigen::Success || !covariance_meaningful(covariance_)) {
+      restart_from_fix(fix.position, variance);
+      result.reset = true;
+      return result;
+    }
     result.nis = result.innovation.dot(s_factor.solve(result.innovation));
     if (!(result.nis <= params_.nis_gate)) {
       ++rejected_in_a_row_;
@@ -250,14 +264,19 @@ class Ekf {
 
     // K = P H' S^-1, i.e. K' = S^-1 (P H')' since S is symmetric.
     const GainMatrix gain = s_factor.solve(p_ht.transpose()).transpose();
-    state_ += gain.template topRows<kNx>() * result.innovation;
-    if (params_.estimate_wind) wind_ += gain.template bottomRows<kNd>() * result.innovation;
-
     FilterMatrix i_minus_kh = FilterMatrix::Identity();
     i_minus_kh.template leftCols<3>() -= gain;
-    covariance_ = i_minus_kh * covariance_ * i_minus_kh.transpose() +
-                  variance * gain * gain.transpose();
-    symmetrise(covariance_);
+    FilterMatrix posterior = i_minus_kh * covariance_ * i_minus_kh.transpose() +
+                             variance * gain * gain.transpose();
+    symmetrise(posterior);
+    if (!covariance_meaningful(posterior) || !gain.allFinite()) {
+      restart_from_fix(fix.position, variance);
+      result.reset = true;
+      return result;
+    }
+    state_ += gain.template topRows<kNx>() * result.innovation;
+    if (params_.estimate_wind) wind_ += gain.template bottomRows<kNd>() * result.innovation;
+    covariance_ = posterior;
     last_accepted_time_ = time_;
     rejected_in_a_row_ = 0;
     result.accepted = true;
@@ -355,6 +374,30 @@ class Ekf {
 
   /// p = measured position, P_pp = variance I3, position uncorrelated with the rest; the
   /// velocity and wind variances raised to at least their initial values.
+  /// Finite, with every variance of the filter's states > 0 (the wind's only when estimated:
+  /// without it its rows and columns are zero).
+  bool covariance_meaningful(const FilterMatrix& p) const {
+    if (!p.allFinite()) return false;
+    const int states = params_.estimate_wind ? kNz : kNx;
+    return (p.diagonal().head(states).array() > 0.0).all();
+  }
+
+  /// The covariance had lost its meaning (see the top): p = position with `variance`, every
+  /// other variance at its initial value, no correlations; the other estimates are kept.
+  void restart_from_fix(const Eigen::Vector3d& position, double variance) {
+    state_.template head<3>() = position;
+    covariance_.setZero();
+    covariance_.diagonal().template head<3>().setConstant(variance);
+    covariance_.diagonal().template segment<3>(3).setConstant(square(params_.initial_std_velocity));
+    if constexpr (kNa > 0) {
+      covariance_.diagonal().template segment<kNa>(6).setConstant(square(params_.initial_std_attitude));
+    }
+    if (params_.estimate_wind) covariance_.diagonal().template tail<kNd>().setConstant(initial_wind_variance());
+    last_accepted_time_ = time_;
+    rejected_in_a_row_ = 0;
+    ++reset_count_;
+  }
+
   void reset_position(const Eigen::Vector3d& position, double variance) {
     state_.template head<3>() = position;
     covariance_.template topRows<3>().setZero();

@@ -70,8 +70,10 @@ struct EstimationSummary {
   double nees_mean = 0.0;      ///< over all steps
   double nis_mean = 0.0;       ///< over the accepted fixes (3 for a consistent filter)
   int gnss_fixes = 0;          ///< fixes that arrived
-  int gnss_rejected = 0;       ///< fixes the filter's innovation gate rejected
-  int filter_resets = 0;       ///< position resets after a long rejection
+  int gnss_rejected = 0;       ///< fixes the filter did not fuse (its gate's, and those it reset to)
+  /// Position resets to a fix: after a long rejection, or a restart from a covariance that
+  /// lost its meaning (estimation/ekf.hpp).
+  int filter_resets = 0;
 };
 
 /// The figures of SPEC 5 summary.json.
