@@ -372,8 +372,6 @@ class Ekf {
     return params_.estimate_wind ? square(params_.initial_std_wind) : 0.0;
   }
 
-  /// p = measured position, P_pp = variance I3, position uncorrelated with the rest; the
-  /// velocity and wind variances raised to at least their initial values.
   /// Finite, with every variance of the filter's states > 0 (the wind's only when estimated:
   /// without it its rows and columns are zero).
   bool covariance_meaningful(const FilterMatrix& p) const {
@@ -387,17 +385,20 @@ class Ekf {
   void restart_from_fix(const Eigen::Vector3d& position, double variance) {
     state_.template head<3>() = position;
     covariance_.setZero();
-    covariance_.diagonal().template head<3>().setConstant(variance);
-    covariance_.diagonal().template segment<3>(3).setConstant(square(params_.initial_std_velocity));
+    auto variances = covariance_.diagonal();
+    variances.template head<3>().setConstant(variance);
+    variances.template segment<3>(3).setConstant(square(params_.initial_std_velocity));
     if constexpr (kNa > 0) {
-      covariance_.diagonal().template segment<kNa>(6).setConstant(square(params_.initial_std_attitude));
+      variances.template segment<kNa>(6).setConstant(square(params_.initial_std_attitude));
     }
-    if (params_.estimate_wind) covariance_.diagonal().template tail<kNd>().setConstant(initial_wind_variance());
+    if (params_.estimate_wind) variances.template tail<kNd>().setConstant(initial_wind_variance());
     last_accepted_time_ = time_;
     rejected_in_a_row_ = 0;
     ++reset_count_;
   }
 
+  /// p = measured position, P_pp = variance I3, position uncorrelated with the rest; the
+  /// velocity and wind variances raised to at least their initial values.
   void reset_position(const Eigen::Vector3d& position, double variance) {
     state_.template head<3>() = position;
     covariance_.template topRows<3>().setZero();

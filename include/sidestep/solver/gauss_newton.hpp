@@ -224,7 +224,7 @@ class GaussNewtonSolver {
     if (z.size() != n || problem.num_variables() != n || !set_box(lower, upper)) {
       return finish(SolverStatus::Infeasible);
     }
-    if (!defined(limits)) return finish(SolverStatus::NotFinite);  // see PanocLimits
+    if (!limits_defined(limits)) return finish(SolverStatus::NotFinite);  // see PanocLimits
     z = z.cwiseMax(lower).cwiseMin(upper);
 
     double psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::Newton);

@@ -144,8 +144,10 @@ inline void validate(const PanocParams& params) {
 /// (the ALM) can pass its own per call without touching the solver's setup.
 /// A solve given a NaN tolerance or time limit ends at once with NotFinite, z unchanged (a
 /// NaN time limit would compare false and never stop the solve, a NaN tolerance never let it
-/// converge). A tolerance <= 0 is not met before the budget, max_iterations <= 0 ends with
-/// MaxIterations and a time limit <= 0 with TimeLimit, after the first evaluation.
+/// converge). Limits that are numbers but cannot be met are honoured as such: a tolerance
+/// <= 0 is never met (the budget ends the solve), and max_iterations <= 0 or a time limit
+/// <= 0 end it after the first evaluation (MaxIterations, TimeLimit) unless the start
+/// already meets the tolerance.
 struct PanocLimits {
   double tolerance = 1e-5;  ///< on ||z - zbar||_inf / gamma (> 0)
   int max_iterations = 1000;
@@ -153,7 +155,7 @@ struct PanocLimits {
 };
 
 /// Whether a solve can run to `limits` (no NaN in them, see PanocLimits).
-inline bool defined(const PanocLimits& limits) noexcept {
+inline bool limits_defined(const PanocLimits& limits) noexcept {
   return !std::isnan(limits.tolerance) && !std::isnan(limits.time_limit);
 }
 
@@ -314,7 +316,7 @@ PanocStats PanocSolver::solve(const F& objective, ConstVectorRef lower, ConstVec
       (lower.array() == kInf).any() || (upper.array() == -kInf).any()) {
     return finish(SolverStatus::Infeasible);
   }
-  if (!z.allFinite() || !defined(limits)) return finish(SolverStatus::NotFinite);
+  if (!z.allFinite() || !limits_defined(limits)) return finish(SolverStatus::NotFinite);
   if (n == 0) {
     // Nothing to choose: the empty point is optimal if phi is finite there.
     stats.cost = static_cast<double>(objective.cost(z));
