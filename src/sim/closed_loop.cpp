@@ -149,14 +149,7 @@ RunResult run_closed_loop(const Scenario& s, const std::atomic<bool>* cancel) {
       s.controller.type == ControllerKind::Nmpc && s.guidance.type == GuidanceKind::Route;
   std::optional<RoutePlanner> planner;
   std::vector<Eigen::Vector3d> references(static_cast<std::size_t>(s.controller.horizon + 1));
-  if (use_guidance) {
-    RoutePlannerParams route_params;
-    route_params.inflation = s.safety_margin + 0.3;  // keep the route off the NMPC's constraint
-    route_params.max_spheres = sphere_capacity;
-    route_params.lookahead = s.controller.horizon * s.dt;
-    route_params.max_search_work = s.guidance.max_search_work;
-    planner.emplace(route_params);
-  }
+  if (use_guidance) planner.emplace(route_planner_params(s));
 
   for (int k = 0; k < steps; ++k) {
     if (cancel != nullptr && cancel->load(std::memory_order_relaxed)) throw SimulationCancelled();
@@ -261,6 +254,15 @@ RunResult run_closed_loop(const Scenario& s, const std::atomic<bool>* cancel) {
 }  // namespace
 
 RunResult simulate(const Scenario& scenario) { return simulate(scenario, nullptr); }
+
+RoutePlannerParams route_planner_params(const Scenario& scenario) {
+  RoutePlannerParams params;
+  params.inflation = scenario.safety_margin + 0.3;
+  params.max_spheres = std::max(1, static_cast<int>(scenario.obstacles.size()));  // as sphere_capacity
+  params.lookahead = scenario.controller.horizon * scenario.dt;
+  params.max_search_work = scenario.guidance.max_search_work;
+  return params;
+}
 
 RunResult simulate(const Scenario& scenario, const std::atomic<bool>* cancel) {
   switch (scenario.model) {

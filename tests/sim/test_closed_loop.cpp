@@ -284,10 +284,7 @@ TEST(ClosedLoop, TheRouteBudgetOfTheScenarioIsThePlannersBudget) {
   Scenario s = load("sphere-on-line");
   ASSERT_EQ(s.guidance.type, GuidanceKind::Route);
   const auto planner_with = [&](long long budget) {
-    RoutePlannerParams params;
-    params.inflation = s.safety_margin + 0.3;  // as closed_loop.cpp
-    params.max_spheres = std::max(1, static_cast<int>(s.obstacles.size()));
-    params.lookahead = s.controller.horizon * s.dt;
+    RoutePlannerParams params = route_planner_params(s);  // the simulator's
     params.max_search_work = budget;
     RoutePlanner planner(params);
     planner.plan(s.start_position, s.target_position, s.obstacles, 0.0);

@@ -153,13 +153,7 @@ class Ekf {
   /// x = x0, d = 0, P = diag(initial_std^2) on position, velocity, attitude and wind (zero
   /// on the wind when it is not estimated); clock at time (s).
   void reset(const State& x0, double time = 0.0) {
-    StateMatrix p0 = StateMatrix::Zero();
-    p0.diagonal().template head<3>().setConstant(square(params_.initial_std_position));
-    p0.diagonal().template segment<3>(3).setConstant(square(params_.initial_std_velocity));
-    if constexpr (kNa > 0) {
-      p0.diagonal().template tail<kNa>().setConstant(square(params_.initial_std_attitude));
-    }
-    reset(x0, p0, time);
+    reset_with_wind(x0, Eigen::Vector3d::Zero(), initial_covariance(), time);
   }
 
   /// x = x0, P_xx = p0 (nx x nx, symmetric positive definite; the caller's responsibility),
@@ -380,21 +374,25 @@ class Ekf {
     return (p.diagonal().head(states).array() > 0.0).all();
   }
 
-  /// The covariance had lost its meaning (see the top): p = position with `variance`, every
-  /// other variance at its initial value, no correlations; the other estimates are kept.
-  void restart_from_fix(const Eigen::Vector3d& position, double variance) {
-    state_.template head<3>() = position;
-    covariance_.setZero();
-    auto variances = covariance_.diagonal();
-    variances.template head<3>().setConstant(variance);
+  /// P0: diag(initial_std^2) on position, velocity, attitude and wind (zero on the wind when
+  /// it is not estimated), no correlations.
+  FilterMatrix initial_covariance() const {
+    FilterMatrix p0 = FilterMatrix::Zero();
+    auto variances = p0.diagonal();
+    variances.template head<3>().setConstant(square(params_.initial_std_position));
     variances.template segment<3>(3).setConstant(square(params_.initial_std_velocity));
     if constexpr (kNa > 0) {
       variances.template segment<kNa>(6).setConstant(square(params_.initial_std_attitude));
     }
-    if (params_.estimate_wind) variances.template tail<kNd>().setConstant(initial_wind_variance());
-    last_accepted_time_ = time_;
-    rejected_in_a_row_ = 0;
-    ++reset_count_;
+    variances.template tail<kNd>().setConstant(initial_wind_variance());
+    return p0;
+  }
+
+  /// The covariance had lost its meaning (see the top): forgotten (P0), then the position
+  /// reset to the fix; the other estimates are kept.
+  void restart_from_fix(const Eigen::Vector3d& position, double variance) {
+    covariance_ = initial_covariance();
+    reset_position(position, variance);
   }
 
   /// p = measured position, P_pp = variance I3, position uncorrelated with the rest; the

@@ -172,8 +172,9 @@ class RoutePlanner {
   double lift_ = 1.0;  // sample radius / sphere radius
   int num_balls_ = 0;
   std::vector<Ball> balls_;                     // max_spheres
-  // max_spheres: (clearance from the start-target segment, ball); the first
-  // num_node_balls_ carry the graph's nodes (see search()).
+  // max_spheres: (clearance from the start-target segment, ball), sorted only when the
+  // nearest spheres are selected; then its first num_node_balls_ carry the graph's nodes,
+  // else balls 0..num_node_balls_ - 1 do (see search()).
   std::vector<std::pair<double, int>> ball_order_;
   int num_node_balls_ = 0;
   std::vector<Eigen::Vector3d> unit_samples_;   // samples_per_sphere

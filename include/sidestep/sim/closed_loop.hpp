@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "sidestep/guidance/route_planner.hpp"
 #include "sidestep/io/scenario.hpp"
 #include "sidestep/ocp/controller.hpp"
 #include "sidestep/solver/status.hpp"
@@ -128,6 +129,12 @@ RunResult simulate(const Scenario& scenario);
 /// stops with SimulationCancelled. A signal handler may set it (a lock-free atomic store is
 /// async-signal-safe), e.g. the CLI's on SIGINT/SIGTERM.
 RunResult simulate(const Scenario& scenario, const std::atomic<bool>* cancel);
+
+/// The route planner's settings the simulator flies `scenario` with (guidance: route): the
+/// spheres inflated by the safety margin + 0.3 m (the route keeps off the NMPC's
+/// constraint), room for every sphere, moving spheres swept over the horizon, the scenario's
+/// work budget.
+RoutePlannerParams route_planner_params(const Scenario& scenario);
 
 /// The summary figures of a log (SPEC 5); pure function of the scenario and the log.
 RunSummary summarize(const Scenario& scenario, const RunLog& log);
