@@ -655,6 +655,37 @@ TEST(Ekf, ACovarianceThatLostItsMeaningRestartsTheFilterFromTheNextFix) {
   }
 }
 
+// A prior so wide that the gain's position block P_pp S^-1 rounds to I (1e34 m^2 against
+// a fix's 0.09 m^2), 1e16 m from the fix, as a diverged prediction leaves it: the fix passes
+// the NIS gate (NIS ~ 0.03) and the update must put the position on it. Formed as
+// p + K (z - p) it kept the rounding of z - p, 0.81 m here (and 3.8 km in a dt = 10 s
+// closed loop, tests/sim/test_closed_loop.cpp); as z - R S^-1 (z - p) it is exact. The
+// velocity still moves by its correlation with the position, and P keeps its meaning.
+TEST(Ekf, AnUpdateFromAnEnormousPriorPutsThePositionOnTheFix) {
+  const DiscreteModel<ThrustAttitude> model(ThrustAttitude{}, Integrator::Euler, kDt);
+  const EkfParams params;
+  TaState x;
+  x << 1e16, -1e16, 3e15, 0.4, -0.2, 0.1, 0.05, -0.03;
+  TaMatrix p = TaMatrix::Identity() * 1e-2;
+  p.topLeftCorner<3, 3>().diagonal().setConstant(1e34);
+  p(0, 3) = p(3, 0) = 1e15;  // vx correlated with px
+  Ekf<ThrustAttitude> ekf(model, params);
+  ekf.reset(x, p);
+  GnssFix fix;
+  fix.position = Eigen::Vector3d(1.2, 1.9, 3.1);
+  fix.sigma = 0.3;
+  const EkfUpdateResult result = ekf.update_position(fix);
+  ASSERT_TRUE(result.accepted);
+  EXPECT_LT(result.nis, 1.0);
+  EXPECT_LT((Eigen::Vector3d(ekf.state().head<3>()) - fix.position).norm(), 1e-12);
+  // v_x + P_vp S^-1 (z_x - p_x) = 0.4 + 1e15 / (1e34 + 0.09) * (1.2 - 1e16) = 0.4 - 1e-3.
+  EXPECT_NEAR(ekf.state()(3), 0.4 - 1e-3, 1e-12);
+  EXPECT_EQ(TaState(ekf.state()).tail<4>(), x.tail<4>());
+  EXPECT_TRUE(ekf.covariance().allFinite());
+  EXPECT_NEAR(ekf.covariance()(0, 0), 0.09, 1e-12);
+  EXPECT_GT(min_symmetric_eigenvalue(ekf.covariance()), 0.0);
+}
+
 TEST(Ekf, RejectsBadParametersAtSetup) {
   const DiscreteModel<ThrustAttitude> model(ThrustAttitude{}, Integrator::Euler, kDt);
   EkfParams negative_noise;

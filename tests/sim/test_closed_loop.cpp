@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -388,21 +389,31 @@ TEST(ClosedLoop, ADifferentSeedGivesADifferentNoisyFlight) {
 // dt = 10 s for a 0.5 s attitude loop (the loader warns: the Euler prediction is unstable).
 // The filter's covariance loses its meaning within seconds (rounding at ~1e30); it restarts
 // from the next fix each time, so the position estimate stays on the fixes. Before, it was
-// NaN from t = 80 s and every later fix was ignored: the estimate stayed 211 km off.
+// NaN from t = 80 s and every later fix was ignored: the estimate stayed 211 km off. Over
+// several seeds, because the flight is chaotic and one seed's luck proves little: the
+// update's position, formed as p + K (z - p), kept eps |z - p| of predictions ~1e19 m away,
+// and 19 of 40 seeds ended 1 m to 3.8 km off the fixes (CI's machine found one with the
+// seed here, 2.5 m; this machine's libm had given 0.38 m). As z - R S^-1 (z - p) all 40
+// stayed within 0.49 m (sigma 0.1 m).
 TEST(ClosedLoop, AFilterWhoseCovarianceBreaksKeepsItsPositionOnTheFixes) {
   Scenario s = load("static-obstacle");
   s.dt = 10.0;
   s.duration = 1000.0;
-  const RunResult run = simulate(s);
-  ASSERT_EQ(run.log.steps.size(), 100u);
-  double worst = 0.0;
-  for (const StepRecord& row : run.log.steps) {
-    ASSERT_TRUE(row.est_position.allFinite()) << "t = " << row.t;
-    ASSERT_TRUE(row.est_position_std.allFinite()) << "t = " << row.t;
-    if (row.t >= 30.0) worst = std::max(worst, (row.est_position - row.position).norm());
+  const std::uint64_t seed = s.simulation.seed;
+  for (std::uint64_t offset = 0; offset < 8; ++offset) {
+    s.simulation.seed = seed + offset;
+    SCOPED_TRACE(s.simulation.seed);
+    const RunResult run = simulate(s);
+    ASSERT_EQ(run.log.steps.size(), 100u);
+    double worst = 0.0;
+    for (const StepRecord& row : run.log.steps) {
+      ASSERT_TRUE(row.est_position.allFinite()) << "t = " << row.t;
+      ASSERT_TRUE(row.est_position_std.allFinite()) << "t = " << row.t;
+      if (row.t >= 30.0) worst = std::max(worst, (row.est_position - row.position).norm());
+    }
+    EXPECT_LT(worst, 1.0);
+    EXPECT_GT(run.summary.estimation->filter_resets, 1);
   }
-  EXPECT_LT(worst, 1.0);
-  EXPECT_GT(run.summary.estimation->filter_resets, 1);
 }
 
 // An in-memory scenario (the library's and Python's callers build them) that the loader

@@ -43,6 +43,12 @@
 // reported as a reset. Before, its NaN made every later innovation covariance fail to
 // factorise and the filter ignored all fixes for good (a run at dt = 10 s, whose Euler
 // prediction diverges, kept an estimate 211 km from the truth for 2900 s).
+// A prior that is meaningful but enormous (a diverged prediction far from the fix, with a
+// P wide enough to cover it) passes the NIS gate; its gain's position block P_pp S^-1
+// rounds to I, and p + K (z - p) then kept the rounding of z - p, eps |z - p|: in that run
+// 19 of 40 seeds ended 1 m to 3.8 km from the fixes. The position is updated as
+// z - R S^-1 (z - p), the same value in exact arithmetic and exact in this limit, and the
+// position block of I - K H is R S^-1 likewise.
 //
 // Allocation-free: every matrix is fixed-size (nz = nx + 3 = 9 or 11) and the 3x3
 // innovation covariance is factorised with a fixed-size LLT. No step throws.
@@ -256,10 +262,15 @@ class Ekf {
       return result;
     }
 
-    // K = P H' S^-1, i.e. K' = S^-1 (P H')' since S is symmetric.
+    // K = P H' S^-1, i.e. K' = S^-1 (P H')' since S is symmetric. Its position rows are
+    // P_pp S^-1 = I - R S^-1 (P_pp = S - R): the position's update and the position block of
+    // I - K H are formed from R S^-1, which is exact where I - P_pp S^-1 would cancel (see
+    // the top).
     const GainMatrix gain = s_factor.solve(p_ht.transpose()).transpose();
+    const Eigen::Matrix3d r_s_inv = variance * s_factor.solve(Eigen::Matrix3d::Identity());
     FilterMatrix i_minus_kh = FilterMatrix::Identity();
     i_minus_kh.template leftCols<3>() -= gain;
+    i_minus_kh.template topLeftCorner<3, 3>() = r_s_inv;
     FilterMatrix posterior = i_minus_kh * covariance_ * i_minus_kh.transpose() +
                              variance * gain * gain.transpose();
     symmetrise(posterior);
@@ -268,7 +279,9 @@ class Ekf {
       result.reset = true;
       return result;
     }
-    state_ += gain.template topRows<kNx>() * result.innovation;
+    // p+ = p + (I - R S^-1) (z - p) = z - R S^-1 (z - p).
+    state_.template head<3>() = fix.position - r_s_inv * result.innovation;
+    state_.template tail<kNx - 3>() += gain.template middleRows<kNx - 3>(3) * result.innovation;
     if (params_.estimate_wind) wind_ += gain.template bottomRows<kNd>() * result.innovation;
     covariance_ = posterior;
     last_accepted_time_ = time_;
