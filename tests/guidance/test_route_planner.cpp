@@ -161,9 +161,14 @@ TEST(RoutePlanner, EverySegmentClearsEverySphereInRandomFields) {
   for (int trial = 0; trial < 30; ++trial) {
     const int count = 5 + trial;
     std::vector<Sphere> spheres;
-    for (int j = 0; j < count; ++j)
-      spheres.push_back(Sphere{Vector3d(2 + 26 * unit(rng), -8 + 16 * unit(rng), -8 + 16 * unit(rng)),
-                               Vector3d::Zero(), 0.5 + 1.5 * unit(rng)});
+    for (int j = 0; j < count; ++j) {
+      // One draw per statement: the order of draws in one call's arguments is unspecified.
+      Vector3d center;
+      for (int i = 0; i < 3; ++i) center(i) = unit(rng);
+      center = Vector3d(2, -8, -8) + center.cwiseProduct(Vector3d(26, 16, 16));
+      const double radius = 0.5 + 1.5 * unit(rng);
+      spheres.push_back(Sphere{center, Vector3d::Zero(), radius});
+    }
     const Vector3d s(0, 0, 0), g(30, 0, 0);
     std::erase_if(spheres, [&](const Sphere& sp) {
       return sp.clearance(s, 0) < inflation + 0.1 || sp.clearance(g, 0) < inflation + 0.1;
@@ -219,7 +224,8 @@ TEST(RoutePlanner, KeepsItsSideAroundACentredSphereUnderPerturbedStarts) {
   int kept = 0;
   double planner_min_dot = 1.0;
   for (int i = 0; i < 100; ++i) {
-    const Vector3d start = s + Vector3d(noise(rng), noise(rng), noise(rng));
+    Vector3d start = s;
+    for (int j = 0; j < 3; ++j) start(j) += noise(rng);  // one draw per statement
     fresh.reset();
     fresh_min_dot = std::min(fresh_min_dot, side_of(fresh.plan(start, g, spheres, 0.0), s, g).dot(first_side));
     const Route& route = planner.plan(start, g, spheres, 0.0);

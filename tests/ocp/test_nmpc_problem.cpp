@@ -140,11 +140,19 @@ Eigen::VectorXd naive_constraints(const DiscreteModel<Model>& model,
   return c;
 }
 
+/// Three draws in order x, y, z. Not Vector3d(d(rng), d(rng), d(rng)): the order of draws
+/// within one call's arguments is unspecified, and another compiler would test another instance.
+Eigen::Vector3d draw3(std::uniform_real_distribution<double>& d, std::mt19937& rng) {
+  Eigen::Vector3d v;
+  for (int i = 0; i < 3; ++i) v(i) = d(rng);
+  return v;
+}
+
 /// Stage-dependent targets p*_0..p*_N, as guidance would give them.
 std::vector<Eigen::Vector3d> random_targets(std::mt19937& rng) {
   std::uniform_real_distribution<double> unit(-3.0, 3.0);
   std::vector<Eigen::Vector3d> targets;
-  for (int k = 0; k <= kHorizon; ++k) targets.emplace_back(unit(rng), unit(rng), unit(rng));
+  for (int k = 0; k <= kHorizon; ++k) targets.push_back(draw3(unit, rng));
   return targets;
 }
 
@@ -160,10 +168,10 @@ std::vector<Sphere> spheres_near(const std::vector<State>& x, int count, bool mo
     const int anchor = 2 + (j * (kHorizon - 4)) / std::max(count - 1, 1);
     const double t_anchor = kTimeNow + anchor * ts;
     const Eigen::Vector3d center_at_anchor =
-        x[anchor].template head<3>() + 0.02 * Eigen::Vector3d(unit(rng), unit(rng), unit(rng));
+        x[anchor].template head<3>() + 0.02 * draw3(unit, rng);
     const double reach = (x[anchor + 2].template head<3>() - center_at_anchor).norm() + 1e-3;
     Sphere s;
-    s.velocity = moving ? Eigen::Vector3d(unit(rng), unit(rng), unit(rng)) : Eigen::Vector3d::Zero();
+    s.velocity = moving ? draw3(unit, rng) : Eigen::Vector3d::Zero();
     s.center = center_at_anchor - t_anchor * s.velocity;
     s.radius = std::max(reach - safety_margin, 1e-3);  // a sphere (r > 0) whose shell reaches that far
     spheres.push_back(s);

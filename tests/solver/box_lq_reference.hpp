@@ -86,7 +86,10 @@ Instance<NX, NU> random_instance(std::mt19937& rng, int horizon, Dynamics dynami
   const double radius = dynamics == Dynamics::Moderate ? 0.6 + 0.5 * uniform(rng) : 1.3 + 0.6 * uniform(rng);
   p.a *= radius / spectral_radius(p.a);
   p.b = random_gaussian<typename Solver::InputMatrix>(rng);
-  p.q = random_weight<NX>(rng, uniform(rng) < 0.3 ? 0.0 : 0.1, uniform(rng) < 0.2);
+  // Drawn one per statement: the order of draws within one call's arguments is unspecified.
+  const double q_floor = uniform(rng) < 0.3 ? 0.0 : 0.1;
+  const bool q_singular = uniform(rng) < 0.2;
+  p.q = random_weight<NX>(rng, q_floor, q_singular);
   p.r = random_weight<NU>(rng, 0.1 + uniform(rng), false);
   p.q_terminal = random_weight<NX>(rng, uniform(rng) < 0.3 ? 0.0 : 0.5, false);
   for (int i = 0; i < NU; ++i) {

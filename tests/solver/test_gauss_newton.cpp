@@ -67,7 +67,11 @@ void random_case(std::mt19937& rng, Problem& problem) {
   x.segment<3>(3) *= 1.2;
   x.tail<2>() *= 1.0;
   problem.set_initial_state(x);
-  problem.set_reference(Eigen::Vector3d(12.0 * unit(rng), 12.0 * unit(rng), 5.0 * unit(rng)));
+  // One draw per statement: the order of draws in one call's arguments is unspecified, and
+  // another compiler would test another instance.
+  Eigen::Vector3d target;
+  for (int i = 0; i < 3; ++i) target(i) = unit(rng);
+  problem.set_reference(target.cwiseProduct(Eigen::Vector3d(12.0, 12.0, 5.0)));
 }
 
 Eigen::VectorXd hover_plan(const Problem& problem) {
