@@ -194,10 +194,11 @@ void print_header(int width) {
 void print_row(const sidestep::RunSummary& s, int width) {
   char solve[32];
   std::snprintf(solve, sizeof(solve), "%.3f/%.3f", s.solve_time_ms.median, s.solve_time_ms.p99);
-  std::printf("%-*s %-7s %9s %9.3f %9s %-9s %8.2f %8.2f %14s %6d %9s\n", width, s.scenario.c_str(),
+  std::printf("%-*s %-7s %9s %9.3f %9s %-9s %8.2f %8s %14s %6d %9s\n", width, s.scenario.c_str(),
               s.reached ? "yes" : "NO", format_optional(s.time_to_target, "%.2f").c_str(),
               s.final_position_error, format_optional(s.min_clearance, "%.3f").c_str(),
-              s.collision ? "YES" : "no", s.path_length, s.shortest_path_length, solve,
+              s.collision ? "YES" : "no", s.path_length,
+              format_optional(s.shortest_path_length, "%.2f").c_str(), solve,
               s.deadline_misses,
               s.estimation ? format_optional(s.estimation->position_rmse, "%.3f").c_str() : "-");
   std::fflush(stdout);

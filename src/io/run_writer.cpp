@@ -180,7 +180,7 @@ std::string summary_json(const RunSummary& summary) {
   j["min_clearance"] = optional_number(summary.min_clearance);
   j["path_length"] = summary.path_length;
   j["straight_line_distance"] = summary.straight_line_distance;
-  j["shortest_path_length"] = summary.shortest_path_length;
+  j["shortest_path_length"] = optional_number(summary.shortest_path_length);
   j["input_bound_violations"] = summary.input_bound_violations;
   j["solve_time_ms"] = {{"median", summary.solve_time_ms.median},
                         {"p99", summary.solve_time_ms.p99},

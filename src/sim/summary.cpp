@@ -47,11 +47,14 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
     params.inflation = s.safety_margin;
     params.max_spheres = static_cast<int>(s.obstacles.size());
     params.lookahead = 0.0;  // the spheres as they stand at t = 0
-    // Once per run, not in a control step: 40 times the per-step budget (~0.3 s for a dense
-    // field of 150 spheres that the flight's planner gives up on).
-    params.max_search_work = 40 * RoutePlannerParams{}.max_search_work;
+    // Once per run, not in a control step: 40 times the default per-step budget (~0.3 s for
+    // a dense field of 150 spheres that the flight's planner gives up on), or the scenario's
+    // own per-step budget where that is larger.
+    params.max_search_work = std::max(40 * RoutePlannerParams{}.max_search_work, s.guidance.max_search_work);
     RoutePlanner planner(params);
-    out.shortest_path_length = planner.plan(s.start_position, s.target_position, s.obstacles, 0.0).length;
+    const Route& route = planner.plan(s.start_position, s.target_position, s.obstacles, 0.0);
+    // NoPath's route is the straight segment through the spheres: no length to report.
+    if (planner.stats().status != RouteStatus::NoPath) out.shortest_path_length = route.length;
   }
   if (log.steps.empty()) return out;
   // A run whose numbers stopped being numbers says so: the figures below then mean little.

@@ -241,7 +241,8 @@ TEST(ClosedLoop, GuidedFlightsAroundOneSphereAreWithinTenPercentOfTheShortestPat
     EXPECT_TRUE(run.summary.reached) << name;
     EXPECT_FALSE(run.summary.collision) << name;
     EXPECT_LE(run.summary.path_length, 1.10 * shortest) << name;
-    EXPECT_NEAR(run.summary.shortest_path_length, shortest, 0.01 * shortest) << name;
+    ASSERT_TRUE(run.summary.shortest_path_length) << name;
+    EXPECT_NEAR(*run.summary.shortest_path_length, shortest, 0.01 * shortest) << name;
   }
 }
 
@@ -258,7 +259,8 @@ TEST(ClosedLoop, TheSeedStaticCaseFliesWithinFivePercentOfTheShortestFlyablePath
   const RunResult run = simulate(s);
   EXPECT_TRUE(run.summary.reached);
   EXPECT_FALSE(run.summary.collision);
-  EXPECT_NEAR(run.summary.shortest_path_length, 12.806, 1e-3);
+  ASSERT_TRUE(run.summary.shortest_path_length);
+  EXPECT_NEAR(*run.summary.shortest_path_length, 12.806, 1e-3);
   EXPECT_GT(run.summary.path_length, kShortestFlyable);  // nothing flies shorter than the optimum
   EXPECT_LE(run.summary.path_length, 1.05 * kShortestFlyable);
   s.guidance.deceleration = 0.0;

@@ -4,9 +4,11 @@
 
 #include <cmath>
 #include <limits>
+#include <nlohmann/json.hpp>
 
 #include "../support/sphere_fields.hpp"
 #include "sidestep/guidance/route_planner.hpp"
+#include "sidestep/io/run_writer.hpp"
 #include "sidestep/io/scenario_loader.hpp"
 #include "sidestep/sim/closed_loop.hpp"
 
@@ -168,8 +170,51 @@ TEST(Summary, TheShortestPathOfADenseFieldIsSearchedBeyondAStepsBudget) {
   ASSERT_EQ(per_step.stats().status, RouteStatus::NoPath);
 
   const RunSummary s = summarize(scenario, RunLog{});
-  EXPECT_GT(s.shortest_path_length, s.straight_line_distance + 0.1);
-  EXPECT_LT(s.shortest_path_length, 1.1 * s.straight_line_distance);
+  ASSERT_TRUE(s.shortest_path_length);
+  EXPECT_GT(*s.shortest_path_length, s.straight_line_distance + 0.1);
+  EXPECT_LT(*s.shortest_path_length, 1.1 * s.straight_line_distance);
+}
+
+// A target inside a shell of 64 touching spheres: the planner proves there is no route
+// (NoPath, within the summary's budget: work 2.1e8 of 4e8). The summary has no shortest path,
+// and summary.json and the table say none (null, "-"); before, it gave the straight line
+// through the shell, 12 m, as the shortest path.
+TEST(Summary, AnEnclosedTargetHasNoShortestPath) {
+  Scenario scenario = straight_line_scenario();
+  scenario.start_position = Eigen::Vector3d(12, 0, 0);
+  scenario.target_position = Eigen::Vector3d::Zero();
+  scenario.safety_margin = 0.5;
+  scenario.obstacles = sidestep::fixtures::enclosing_shell();  // tests/support/sphere_fields.hpp
+  const RunSummary s = summarize(scenario, RunLog{});
+  EXPECT_FALSE(s.shortest_path_length.has_value()) << *s.shortest_path_length;
+  const nlohmann::json json = nlohmann::json::parse(summary_json(s));
+  ASSERT_TRUE(json.contains("shortest_path_length"));
+  EXPECT_TRUE(json["shortest_path_length"].is_null());
+
+  scenario.obstacles.resize(40);  // a shell with holes: a route through one
+  const RunSummary open = summarize(scenario, RunLog{});
+  ASSERT_TRUE(open.shortest_path_length);
+  EXPECT_GE(*open.shortest_path_length, 12.0);
+  EXPECT_DOUBLE_EQ(nlohmann::json::parse(summary_json(open))["shortest_path_length"].get<double>(),
+                   *open.shortest_path_length);
+}
+
+// A scenario's own per-step route budget, when it is larger than the summary's 40 x the
+// default, is the summary's too: a 300-sphere field whose route costs 1.6e9 work units has no
+// shortest path within 4e8, and has one (longer than the straight line) with guidance's 2e9.
+TEST(Summary, AScenariosLargerRouteBudgetIsTheSummarysToo) {
+  Scenario scenario = straight_line_scenario();
+  scenario.target_position = Eigen::Vector3d(30, 0, 0);
+  scenario.safety_margin = 0.5;
+  scenario.obstacles = sidestep::fixtures::dense_field(300);
+  ASSERT_EQ(scenario.guidance.max_search_work, RoutePlannerParams{}.max_search_work);
+  EXPECT_FALSE(summarize(scenario, RunLog{}).shortest_path_length.has_value())
+      << "the field no longer needs more than 40 x a step's default budget";
+  scenario.guidance.max_search_work = 2'000'000'000;
+  const RunSummary s = summarize(scenario, RunLog{});
+  ASSERT_TRUE(s.shortest_path_length);
+  EXPECT_GT(*s.shortest_path_length, s.straight_line_distance + 0.1);
+  EXPECT_LT(*s.shortest_path_length, 1.1 * s.straight_line_distance);
 }
 
 TEST(Summary, SolveTimesDeadlinesAndBoundViolationsAreCounted) {

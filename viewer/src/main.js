@@ -62,7 +62,11 @@ function summaryTable(summary, scenario, run) {
   section('Path');
   row('path length', fmt(summary.path_length, 2, 'm'), 'up to the time to target');
   row('straight line', fmt(summary.straight_line_distance, 2, 'm'));
-  if (summary.shortest_path_length !== undefined) row('shortest route', fmt(summary.shortest_path_length, 2, 'm'), 'around the spheres inflated by r_s');
+  if (summary.shortest_path_length !== undefined) {
+    // null: the planner found no route (an enclosed target, or beyond its search budget).
+    row('shortest route', summary.shortest_path_length === null ? 'no route' : fmt(summary.shortest_path_length, 2, 'm'),
+        'around the spheres inflated by r_s');
+  }
   section('Controller');
   row('solve time median / p99', `${fmt(summary.solve_time_ms.median, 3)} / ${fmt(summary.solve_time_ms.p99, 3)} ms`);
   row('solve time max', fmt(summary.solve_time_ms.max, 3, 'ms'));

@@ -89,8 +89,9 @@ struct RunSummary {
   double path_length = 0.0;              ///< m, up to time_to_target (or the end)
   double straight_line_distance = 0.0;   ///< m, start to target
   /// m, the planner's shortest path from the start around the spheres at t = 0 inflated by
-  /// r_s (guidance/route_planner.hpp); the straight line when nothing blocks it.
-  double shortest_path_length = 0.0;
+  /// r_s (guidance/route_planner.hpp); the straight line when nothing blocks it. Empty when
+  /// the planner finds no route (an enclosed target, or a field beyond its search budget).
+  std::optional<double> shortest_path_length;
   int input_bound_violations = 0;        ///< steps with any input outside its bounds
   SolveTimeStats solve_time_ms{};
   int deadline_misses = 0;               ///< steps with solve_ms > dt * 1000
