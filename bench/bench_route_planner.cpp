@@ -3,7 +3,9 @@
 // Fields are random but seeded; every sphere is placed so that the start-target line is
 // blocked by at least the first one. The fresh plan also takes 150 and 400 spheres, which
 // fill the field's box: there the search runs out of its work budget (status 3, NoPath), the
-// price of a bound on each step's planning time. Last, a target no route reaches.
+// price of a bound on each step's planning time. Then large fields whose route passes one
+// sphere (1000 and 10000 spheres: the smoothing tests only the spheres near the route), and
+// last, a target no route reaches.
 
 #include <benchmark/benchmark.h>
 
@@ -21,6 +23,7 @@ using Eigen::Vector3d;
 
 using sidestep::fixtures::dense_field;      // tests/support/sphere_fields.hpp
 using sidestep::fixtures::enclosing_shell;
+using sidestep::fixtures::far_grid;
 
 void BM_RoutePlannerFreshPlan(benchmark::State& state) {
   const auto spheres = dense_field(static_cast<int>(state.range(0)));
@@ -34,6 +37,21 @@ void BM_RoutePlannerFreshPlan(benchmark::State& state) {
   state.counters["edge_checks"] = planner.stats().edge_checks;
   state.counters["length_m"] = planner.route().length;
   state.counters["search_work"] = static_cast<double>(planner.stats().search_work);
+  state.counters["smoothing_work"] = static_cast<double>(planner.stats().smoothing_work);
+  state.counters["status"] = static_cast<double>(planner.stats().status);
+}
+
+void BM_RoutePlannerLargeField(benchmark::State& state) {
+  const auto spheres = far_grid(static_cast<int>(state.range(0)));
+  RoutePlanner planner(RoutePlannerParams{.inflation = 0.7, .max_spheres = static_cast<int>(spheres.size())});
+  const Vector3d start(0, 0, 0), target(30, 0, 0);
+  for (auto _ : state) {
+    planner.reset();
+    benchmark::DoNotOptimize(planner.plan(start, target, spheres, 0.0).length);
+  }
+  state.counters["length_m"] = planner.route().length;
+  state.counters["search_work"] = static_cast<double>(planner.stats().search_work);
+  state.counters["smoothing_work"] = static_cast<double>(planner.stats().smoothing_work);
   state.counters["status"] = static_cast<double>(planner.stats().status);
 }
 
@@ -81,6 +99,7 @@ void BM_RoutePlannerReference(benchmark::State& state) {
 
 BENCHMARK(BM_RoutePlannerFreshPlan)->Arg(1)->Arg(10)->Arg(50)->Arg(150)->Arg(400)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_RoutePlannerReplan)->Arg(1)->Arg(10)->Arg(50)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_RoutePlannerLargeField)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RoutePlannerEnclosedTarget)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RoutePlannerReference)->Unit(benchmark::kMicrosecond);
 BENCHMARK_MAIN();

@@ -76,6 +76,7 @@ RoutePlanner::RoutePlanner(const RoutePlannerParams& params) : params_(params) {
   const auto nodes = static_cast<std::size_t>(2 + params.max_spheres * samples);
   balls_.resize(static_cast<std::size_t>(params.max_spheres));
   ball_order_.resize(static_cast<std::size_t>(params.max_spheres));
+  near_balls_.resize(static_cast<std::size_t>(params.max_spheres));
   node_position_.resize(nodes);
   cost_.resize(nodes);
   heuristic_.resize(nodes);
@@ -90,13 +91,15 @@ RoutePlanner::RoutePlanner(const RoutePlannerParams& params) : params_(params) {
 }
 
 bool RoutePlanner::segment_free(const Eigen::Vector3d& a, const Eigen::Vector3d& b) const {
-  return blocking_ball(a, b) < 0;
+  return blocking_ball(a, b, nullptr, num_balls_) < 0;
 }
 
-int RoutePlanner::blocking_ball(const Eigen::Vector3d& a, const Eigen::Vector3d& b) const {
+int RoutePlanner::blocking_ball(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const int* subset,
+                                int count) const {
   const Eigen::Vector3d ab = b - a;
   const double length_sq = ab.squaredNorm();
-  for (int j = 0; j < num_balls_; ++j) {
+  for (int i = 0; i < count; ++i) {
+    const int j = subset != nullptr ? subset[i] : i;
     const Ball& ball = balls_[j];
     const Eigen::Vector3d ac = ball.center - a;
     double s = 0.0;
@@ -104,6 +107,48 @@ int RoutePlanner::blocking_ball(const Eigen::Vector3d& a, const Eigen::Vector3d&
     if ((s * ab - ac).squaredNorm() < ball.radius * ball.radius) return j;
   }
   return -1;
+}
+
+bool RoutePlanner::afford(long long units) {
+  if (stats_.smoothing_work + units > smoothing_budget_) {
+    stats_.smoothing_cut = true;
+    return false;
+  }
+  stats_.smoothing_work += units;
+  return true;
+}
+
+void RoutePlanner::select_near_balls(const Eigen::Vector3d* buffer, int n) {
+  num_near_ = 0;
+  near_lo_ = Eigen::Vector3d::Zero();
+  near_hi_ = -Eigen::Vector3d::Ones();  // empty: every test takes every ball
+  if (n < 1 || !afford(static_cast<long long>(num_balls_) + n)) return;
+  Eigen::Vector3d lo = buffer[0], hi = buffer[0];
+  for (int i = 1; i < n; ++i) {
+    lo = lo.cwiseMin(buffer[i]);
+    hi = hi.cwiseMax(buffer[i]);
+  }
+  // The margin leaves room for the tightening's moves; a segment that leaves the box is
+  // tested against every ball.
+  const Eigen::Vector3d margin = Eigen::Vector3d::Constant(0.25 * (hi - lo).norm());
+  near_lo_ = lo - margin;
+  near_hi_ = hi + margin;
+  // Within 1.5 radii: subdivide() asks which balls come that close to a segment.
+  for (int j = 0; j < num_balls_; ++j) {
+    const Ball& ball = balls_[j];
+    const Eigen::Vector3d outside = (near_lo_ - ball.center).cwiseMax(ball.center - near_hi_).cwiseMax(0.0);
+    if (outside.squaredNorm() < 2.25 * ball.radius * ball.radius) near_balls_[num_near_++] = j;
+  }
+}
+
+int RoutePlanner::smoothing_blocker(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  // A segment whose ends are in the (convex) box lies in it, and only a ball within its
+  // radius of the box can meet it: the near balls give the same first blocker as all of them.
+  const bool inside = (a.array() >= near_lo_.array()).all() && (a.array() <= near_hi_.array()).all() &&
+                      (b.array() >= near_lo_.array()).all() && (b.array() <= near_hi_.array()).all();
+  const int count = inside ? num_near_ : num_balls_;
+  if (!afford(count + 1LL)) return kUnaffordable;
+  return blocking_ball(a, b, inside ? near_balls_.data() : nullptr, count);
 }
 
 // ---- indexed binary min-heap on cost_ + heuristic_ ----
@@ -285,20 +330,21 @@ bool RoutePlanner::search(const Eigen::Vector3d& start, const Eigen::Vector3d& t
 
 // ---- smoothing ----
 
-int RoutePlanner::string_pull(Eigen::Vector3d* buffer, int n) const {
+int RoutePlanner::string_pull(Eigen::Vector3d* buffer, int n) {
   if (n <= 2) return n;
   int out = 1;
   int i = 0;
   while (i < n - 1) {
     int j = n - 1;
-    while (j > i + 1 && !segment_free(buffer[i], buffer[j])) --j;
+    // Out of work, every test fails and the next point is kept (its segment is free).
+    while (j > i + 1 && !smoothing_free(buffer[i], buffer[j])) --j;
     buffer[out++] = buffer[j];  // out <= j, so this never overwrites an unread point
     i = j;
   }
   return out;
 }
 
-int RoutePlanner::subdivide(Eigen::Vector3d* buffer, int n, int capacity) const {
+int RoutePlanner::subdivide(Eigen::Vector3d* buffer, int n, int capacity) {
   // Split a segment in two while it runs within half a radius of a ball and is longer than
   // kSplitRatio radii: a taut polyline with chords of angle theta round an arc is long by
   // ~theta^2 / 12 of the arc, 1 % at theta = 0.35. Length-based, so replanning a kept route
@@ -308,9 +354,11 @@ int RoutePlanner::subdivide(Eigen::Vector3d* buffer, int n, int capacity) const 
     bool split_any = false;
     for (int i = 0; i + 1 < n && n < capacity; ++i) {
       const double length = (buffer[i + 1] - buffer[i]).norm();
+      // The points are the polyline's and their midpoints, all in the near box.
+      if (!afford(num_near_ + 1LL)) return n;
       bool split = false;
-      for (int j = 0; j < num_balls_ && !split; ++j) {
-        const Ball& ball = balls_[j];
+      for (int m = 0; m < num_near_ && !split; ++m) {
+        const Ball& ball = balls_[near_balls_[m]];
         split = length > kSplitRatio * ball.radius &&
                 segment_point_distance(buffer[i], buffer[i + 1], ball.center) < 1.5 * ball.radius;
       }
@@ -330,8 +378,8 @@ void RoutePlanner::tighten(Eigen::Vector3d* buffer, int n) {
   for (int i = 1; i + 1 < n; ++i)
     step_[i] = 0.25 * std::min((buffer[i] - buffer[i - 1]).norm(), (buffer[i + 1] - buffer[i]).norm());
   const auto free_pair = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b,
-                             const Eigen::Vector3d& y) { return segment_free(a, y) && segment_free(y, b); };
-  for (int sweep = 0; sweep < params_.smoothing_sweeps; ++sweep) {
+                             const Eigen::Vector3d& y) { return smoothing_free(a, y) && smoothing_free(y, b); };
+  for (int sweep = 0; sweep < params_.smoothing_sweeps && !stats_.smoothing_cut; ++sweep) {
     double gained = 0.0;
     double total = 0.0;
     for (int i = 1; i + 1 < n; ++i) {
@@ -351,7 +399,10 @@ void RoutePlanner::tighten(Eigen::Vector3d* buffer, int n) {
       for (int attempt = 0; attempt < 2 && !moved; ++attempt) {
         const double step = step_[i];
         Eigen::Vector3d y = x + step * descent;
-        const int blocker = std::max(blocking_ball(a, y), blocking_ball(y, b));
+        const int first = smoothing_blocker(a, y);
+        const int second = smoothing_blocker(y, b);
+        if (first == kUnaffordable || second == kUnaffordable) break;  // out of work: x stays
+        const int blocker = std::max(first, second);
         if (blocker >= 0) {
           // Restore: scale y away from the ball in the way by the least factor (bisection)
           // that frees both segments; this keeps the tangential part of the step.
@@ -389,6 +440,7 @@ void RoutePlanner::tighten(Eigen::Vector3d* buffer, int n) {
 }
 
 void RoutePlanner::smooth(Eigen::Vector3d* buffer, int n, Route& out) {
+  select_near_balls(buffer, n);
   n = string_pull(buffer, n);
   if (n > Route::kCapacity) n = Route::kCapacity;  // cannot happen for sane fields; see plan()
   n = subdivide(buffer, n, Route::kCapacity);
@@ -445,6 +497,10 @@ const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vecto
 
   // New route from the graph.
   bool found = search(start, target);
+  // The smoothing and the repair spend what the search left, and at least a quarter of the
+  // budget (the kept route is repaired when the search ran out): a plan spends at most
+  // 1.25 max_search_work.
+  smoothing_budget_ = std::max(params_.max_search_work - stats_.search_work, params_.max_search_work / 4);
   if (found) {
     int n = 0;
     for (int v = 1; v >= 0; v = parent_[v]) ++n;
@@ -456,16 +512,20 @@ const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vecto
   }
 
   // The previous route, repaired: the current start, then the farthest previous waypoint it
-  // sees; every later segment must still be free.
+  // sees; every later segment must still be free. Its tests are charged like the smoothing's
+  // (out of work, it is not kept).
   bool kept = false;
   if (has_route_ && route_.size >= 2) {
+    path_buffer_[0] = start;
+    for (int j = 0; j < route_.size; ++j) path_buffer_[1 + j] = route_.points[j];
+    select_near_balls(path_buffer_.data(), route_.size + 1);
     int from = -1;
     for (int j = route_.size - 1; j >= 1 && from < 0; --j)
-      if (segment_free(start, route_.points[j])) from = j;
+      if (smoothing_free(start, route_.points[j])) from = j;
     if (from >= 1) {
       bool free = true;
       for (int j = from; j + 1 < route_.size && free; ++j)
-        free = segment_free(route_.points[j], route_.points[j + 1]);
+        free = smoothing_free(route_.points[j], route_.points[j + 1]);
       if (free) {
         int n = 0;
         path_buffer_[n++] = start;

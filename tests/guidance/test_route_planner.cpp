@@ -437,6 +437,66 @@ TEST(RoutePlanner, ALargeFieldGetsARouteFromItsNearestSpheres) {
   EXPECT_GE(route.length, shortest - 1e-9);
 }
 
+// 10000 spheres (the planner's most), one across the line and the rest in a grid 40 m above
+// it. The smoothing tests the segments near the route only against the spheres near it (the
+// same answers: the rest cannot touch them): 1.9e4 units of work here, where testing each
+// against all 10000 spheres took 0.28 s a plan (and now would exceed its share and leave the
+// route less taut).
+TEST(RoutePlanner, SmoothingInALargeFieldTestsOnlyTheSpheresNearTheRoute) {
+  const Vector3d start(0, 0, 0), target(30, 0, 0);
+  const std::vector<Sphere> spheres = sidestep::fixtures::far_grid(kMaxRouteSpheres);
+  const Sphere& blocking = spheres.back();
+  const RoutePlannerParams params{.inflation = 0.7, .max_spheres = kMaxRouteSpheres};
+  RoutePlanner planner(params);
+  const Route& route = planner.plan(start, target, spheres, 0.0);
+  ASSERT_EQ(planner.stats().status, RouteStatus::Planned);
+  EXPECT_FALSE(planner.stats().smoothing_cut);
+  EXPECT_LT(planner.stats().smoothing_work, 100'000);
+  EXPECT_LE(planner.stats().search_work + planner.stats().smoothing_work, params.max_search_work);
+  EXPECT_GE(route_clearance(route, spheres, params.inflation, 0.0), -1e-9);
+  const double shortest = analytic_length(start, target, blocking.center, blocking.radius + params.inflation);
+  EXPECT_LT(route.length, 1.02 * shortest);
+}
+
+// A search that takes the whole budget leaves the smoothing a quarter of it: 200 small spheres
+// near the line, whose smoothing takes 2.8e6 units, get 1.4e6. The smoothing stops within
+// its share, and the route is still free of every sphere, shorter than the graph's path and
+// no shorter than the route smoothed in full.
+TEST(RoutePlanner, ASmoothingOutOfWorkLeavesAFreeRouteWithinItsShare) {
+  const Vector3d start(0, 0, 0), target(30, 0, 0);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  std::vector<Sphere> spheres;
+  while (spheres.size() < 200) {
+    const double x = 3 + 24 * unit(rng);
+    const double y = -4 + 8 * unit(rng);
+    const double z = -4 + 8 * unit(rng);
+    const double radius = 0.15 + 0.2 * unit(rng);
+    const Sphere sphere{Vector3d(x, y, z), Vector3d::Zero(), radius};
+    if (sphere.clearance(start, 0) > 1 && sphere.clearance(target, 0) > 1) spheres.push_back(sphere);
+  }
+  RoutePlannerParams params{.inflation = 0.2, .max_spheres = 200};
+  RoutePlanner full(params);
+  const Route smoothed = full.plan(start, target, spheres, 0.0);
+  ASSERT_EQ(full.stats().status, RouteStatus::Planned);
+  ASSERT_FALSE(full.stats().smoothing_cut);
+  const long long search = full.stats().search_work;
+  ASSERT_GT(full.stats().smoothing_work, search / 4) << "the smoothing fits a quarter of the budget";
+
+  params.max_search_work = search;  // the search's own need: a quarter left, or a little more
+  RoutePlanner starved(params);
+  const Route& cut = starved.plan(start, target, spheres, 0.0);
+  ASSERT_EQ(starved.stats().status, RouteStatus::Planned);
+  EXPECT_LE(starved.stats().search_work, search);  // its setup may select the nearest spheres
+  EXPECT_TRUE(starved.stats().smoothing_cut);
+  EXPECT_LE(starved.stats().smoothing_work, search / 4);
+  EXPECT_GE(route_clearance(cut, spheres, params.inflation, 0.0), -1e-9);
+  EXPECT_EQ(cut.points[0], start);
+  EXPECT_EQ(cut.points[cut.size - 1], target);
+  EXPECT_LE(cut.length, starved.stats().search_length + 1e-9);
+  EXPECT_GE(cut.length, smoothed.length - 1e-9);
+}
+
 TEST(RoutePlanner, RejectsBadParameters) {
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.inflation = -1.0}), std::invalid_argument);
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.max_spheres = -1}), std::invalid_argument);

@@ -51,4 +51,17 @@ inline std::vector<Sphere> enclosing_shell(int count = 64) {
   return shell;
 }
 
+/// `count` spheres (count >= 1): `count - 1` of radius 0.5 in a grid 100 wide at 2.5 m spacing,
+/// 40 m above the line from (0, 0, 0) to (30, 0, 0), then one of radius 2 at (15, 0.2, -0.1)
+/// across it. A large field whose route passes one sphere (the route planner's smoothing cost
+/// in a large field).
+inline std::vector<Sphere> far_grid(int count) {
+  std::vector<Sphere> spheres;
+  for (int i = 0; i < count - 1; ++i)
+    spheres.push_back(Sphere{Eigen::Vector3d(-10.0 + 2.5 * (i % 100), -32.5 + 2.5 * (i / 100), 40.0),
+                             Eigen::Vector3d::Zero(), 0.5});
+  spheres.push_back(Sphere{Eigen::Vector3d(15, 0.2, -0.1), Eigen::Vector3d::Zero(), 2.0});
+  return spheres;
+}
+
 }  // namespace sidestep::fixtures

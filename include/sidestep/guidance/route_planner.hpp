@@ -42,9 +42,13 @@
 //
 // Memory: everything is sized in the constructor from max_spheres and samples_per_sphere;
 // plan() and reference() allocate nothing and never throw.
-// Time: a search spends at most max_search_work (its setup, segment tests and relaxations),
-// since plan() runs at every control step; the smoothing is bounded by Route::kCapacity
-// points and smoothing_sweeps, not by that budget.
+// Time: plan() runs at every control step. Its search spends at most max_search_work (setup,
+// segment tests, relaxations); the smoothing and the kept route's repair then spend what the
+// search left, and at least a quarter of it, so a plan spends at most 1.25 max_search_work
+// (and max_search_work whenever the search takes at most three quarters). The smoothing tests a segment that stays
+// near its polyline only against the spheres near it (exact: the others cannot touch it), so
+// it costs little in a large field; out of work, it stops where it is, with a route that is
+// still free (every accepted change is), only less taut.
 
 #include <Eigen/Core>
 
@@ -70,11 +74,16 @@ struct RoutePlannerParams {
   double switch_fraction = 0.1;   ///< a new route must be this much shorter to replace the kept one, [0, 1)
   double target_tolerance = 1e-3; ///< (m) > 0; a target that moves more drops the kept route
   int smoothing_sweeps = 40;      ///< tightening sweeps per subdivision round, >= 0
-  /// Work one search may spend, >= 1: a segment tested against b spheres costs b + 1, a node
+  /// Work one plan may spend, >= 1: a segment tested against b spheres costs b + 1, a node
   /// checked against them at setup b + 1, an expansion's relaxation of V nodes V (1-3 ns a
   /// unit on the 2-core CI machine: the default is ~25 ms at most, half of a 0.05 s step;
-  /// bench_route_planner's enclosed case). A search that runs out stops without a route (see
-  /// RouteStatus::NoPath); unbounded, a target enclosed by 64 spheres took 0.6 s every step.
+  /// bench_route_planner's enclosed case). The search spends first; a search that runs out
+  /// stops without a route (see RouteStatus::NoPath); unbounded, a target enclosed by 64
+  /// spheres took 0.6 s every step. The smoothing and the kept route's repair spend what it
+  /// left, at least a quarter of this (stats().smoothing_work); out of work, the route is left
+  /// less taut (stats().smoothing_cut), or the kept route is not repaired. Before they were
+  /// budgeted and tested only the near spheres, smoothing a route past one sphere in a field
+  /// of 10000 took 0.28 s.
   long long max_search_work = 10'000'000;
 };
 
@@ -107,6 +116,8 @@ struct RoutePlannerStats {
   double search_length = 0; ///< length of the raw graph path (m), 0 if not searched
   long long search_work = 0;     ///< work the search spent (RoutePlannerParams::max_search_work)
   bool search_exhausted = false; ///< the search stopped at max_search_work
+  long long smoothing_work = 0;  ///< work the smoothing and the kept route's repair spent
+  bool smoothing_cut = false;    ///< they stopped at their share (see max_search_work)
 };
 
 /// Distance (m) from point c to the segment [a, b].
@@ -154,12 +165,29 @@ class RoutePlanner {
     double radius;
   };
 
+  // kUnaffordable: the smoothing's budget cannot pay for the test (the segment counts as
+  // blocked).
+  static constexpr int kUnaffordable = -2;
+
   bool segment_free(const Eigen::Vector3d& a, const Eigen::Vector3d& b) const;
-  int blocking_ball(const Eigen::Vector3d& a, const Eigen::Vector3d& b) const;
+  // First ball (lowest index) of balls_[subset[0..count)] (of balls_[0..count) when subset
+  // is null) that the segment enters, or -1.
+  int blocking_ball(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const int* subset, int count) const;
+  // The smoothing's segment test: the same answer as blocking_ball over every ball, from the
+  // near balls when both ends are in the near box; charged to the plan's work budget
+  // (kUnaffordable when it cannot pay).
+  int smoothing_blocker(const Eigen::Vector3d& a, const Eigen::Vector3d& b);
+  bool smoothing_free(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+    return smoothing_blocker(a, b) == -1;
+  }
+  bool afford(long long units);
+  // The near box (the polyline's bounding box, grown by a quarter of its diagonal) and the
+  // balls within 1.5 radii of it, in index order.
+  void select_near_balls(const Eigen::Vector3d* buffer, int n);
   bool search(const Eigen::Vector3d& start, const Eigen::Vector3d& target);
   // Polyline in `buffer` (n points): string pulling in place, returns the new count.
-  int string_pull(Eigen::Vector3d* buffer, int n) const;
-  int subdivide(Eigen::Vector3d* buffer, int n, int capacity) const;
+  int string_pull(Eigen::Vector3d* buffer, int n);
+  int subdivide(Eigen::Vector3d* buffer, int n, int capacity);
   void tighten(Eigen::Vector3d* buffer, int n);
   // Shortcut + subdivide + tighten + shortcut; writes the result into `out`.
   void smooth(Eigen::Vector3d* buffer, int n, Route& out);
@@ -177,6 +205,11 @@ class RoutePlanner {
   // else balls 0..num_node_balls_ - 1 do (see search()).
   std::vector<std::pair<double, int>> ball_order_;
   int num_node_balls_ = 0;
+  std::vector<int> near_balls_;                 // max_spheres: the smoothing's near balls
+  int num_near_ = 0;
+  long long smoothing_budget_ = 0;              // work the smoothing and the repair may spend
+  Eigen::Vector3d near_lo_{Eigen::Vector3d::Zero()};  // the near box; empty (lo > hi) when unset
+  Eigen::Vector3d near_hi_{-Eigen::Vector3d::Ones()};
   std::vector<Eigen::Vector3d> unit_samples_;   // samples_per_sphere
   // Graph workspace, V = 2 + max_spheres * samples_per_sphere (0 start, 1 target).
   std::vector<Eigen::Vector3d> node_position_;  // V
