@@ -25,8 +25,8 @@ using sidestep::fixtures::dense_field;      // tests/support/sphere_fields.hpp
 using sidestep::fixtures::enclosing_shell;
 using sidestep::fixtures::far_grid;
 
-void BM_RoutePlannerFreshPlan(benchmark::State& state) {
-  const auto spheres = dense_field(static_cast<int>(state.range(0)));
+// Fresh plans (no kept route) from (0, 0, 0) to (30, 0, 0) through `spheres`.
+void fresh_plans(benchmark::State& state, const std::vector<Sphere>& spheres) {
   RoutePlanner planner(RoutePlannerParams{.inflation = 0.7, .max_spheres = static_cast<int>(spheres.size())});
   const Vector3d start(0, 0, 0), target(30, 0, 0);
   for (auto _ : state) {
@@ -41,18 +41,12 @@ void BM_RoutePlannerFreshPlan(benchmark::State& state) {
   state.counters["status"] = static_cast<double>(planner.stats().status);
 }
 
+void BM_RoutePlannerFreshPlan(benchmark::State& state) {
+  fresh_plans(state, dense_field(static_cast<int>(state.range(0))));
+}
+
 void BM_RoutePlannerLargeField(benchmark::State& state) {
-  const auto spheres = far_grid(static_cast<int>(state.range(0)));
-  RoutePlanner planner(RoutePlannerParams{.inflation = 0.7, .max_spheres = static_cast<int>(spheres.size())});
-  const Vector3d start(0, 0, 0), target(30, 0, 0);
-  for (auto _ : state) {
-    planner.reset();
-    benchmark::DoNotOptimize(planner.plan(start, target, spheres, 0.0).length);
-  }
-  state.counters["length_m"] = planner.route().length;
-  state.counters["search_work"] = static_cast<double>(planner.stats().search_work);
-  state.counters["smoothing_work"] = static_cast<double>(planner.stats().smoothing_work);
-  state.counters["status"] = static_cast<double>(planner.stats().status);
+  fresh_plans(state, far_grid(static_cast<int>(state.range(0))));
 }
 
 // The worst case the work budget is for: a target inside a shell of 64 touching spheres, which

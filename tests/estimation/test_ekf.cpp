@@ -33,6 +33,13 @@ using TaMatrix = ThrustAttitude::StateMatrix;
 
 constexpr double kDt = 0.05;  // s, controller sample time
 
+GnssFix fix_at(const Eigen::Vector3d& position, double sigma) {
+  GnssFix fix;
+  fix.position = position;
+  fix.sigma = sigma;
+  return fix;
+}
+
 // A symmetric positive definite matrix with off-diagonal couplings everywhere.
 template <int N>
 Eigen::Matrix<double, N, N> coupled_covariance(std::uint64_t seed) {
@@ -172,9 +179,7 @@ TEST(Ekf, JosephUpdateEqualsTheStandardFormForTheOptimalGain) {
   TaState x;
   x << 1.0, -2.0, 3.0, 0.5, -0.3, 0.2, 0.3, -0.2;
   ekf.reset(x, p);
-  GnssFix fix;
-  fix.position = Eigen::Vector3d(1.3, -2.4, 2.9);
-  fix.sigma = 0.2;
+  GnssFix fix = fix_at(Eigen::Vector3d(1.3, -2.4, 2.9), 0.2);
   ASSERT_TRUE(ekf.update_position(fix).accepted);
 
   // Reference: K = P H' (H P H' + R)^-1 with an explicit inverse, P+ = (I - K H) P.
@@ -321,9 +326,7 @@ TEST(Ekf, JosephUpdateWithWindStatesEqualsTheStandardFormAndMovesTheWindThroughI
   x << 1.0, -2.0, 3.0, 0.5, -0.3, 0.2, 0.3, -0.2;
   const Eigen::Vector3d wind(0.1, 0.2, -0.3);
   ekf.reset_with_wind(x, wind, p);
-  GnssFix fix;
-  fix.position = Eigen::Vector3d(1.3, -2.4, 2.9);
-  fix.sigma = 0.2;
+  GnssFix fix = fix_at(Eigen::Vector3d(1.3, -2.4, 2.9), 0.2);
   ASSERT_TRUE(ekf.update_position(fix).accepted);
 
   // Reference: K = P H' (H P H' + R)^-1 with an explicit inverse, P+ = (I - K H) P, on [x, d].
@@ -606,9 +609,7 @@ TEST(Ekf, APredictionThatIsNotFiniteKeepsTheStateAndGrowsTheCovariance) {
   // A finite step still predicts, and a fix is fused.
   EXPECT_TRUE(ekf.predict(TaInput(kGravity, 0.0, 0.0)));
   EXPECT_NEAR(ekf.state()(0), kDt, 1e-12);
-  GnssFix fix;
-  fix.position = Eigen::Vector3d(0.1, 0.0, 0.0);
-  fix.sigma = 0.5;
+  GnssFix fix = fix_at(Eigen::Vector3d(0.1, 0.0, 0.0), 0.5);
   fix.valid = true;
   EXPECT_TRUE(ekf.update_position(fix).accepted);
   EXPECT_TRUE(ekf.state().allFinite());
@@ -631,9 +632,7 @@ TEST(Ekf, ACovarianceThatLostItsMeaningRestartsTheFilterFromTheNextFix) {
   for (const TaMatrix& broken : {with_nan, negative}) {
     Ekf<ThrustAttitude> ekf(model, params);
     ekf.reset(x, broken);
-    GnssFix fix;
-    fix.position = Eigen::Vector3d(1.2, 1.9, 3.1);
-    fix.sigma = 0.3;
+    GnssFix fix = fix_at(Eigen::Vector3d(1.2, 1.9, 3.1), 0.3);
     const EkfUpdateResult restarted = ekf.update_position(fix);
     EXPECT_TRUE(restarted.reset);
     EXPECT_FALSE(restarted.accepted);
@@ -671,9 +670,7 @@ TEST(Ekf, AnUpdateFromAnEnormousPriorPutsThePositionOnTheFix) {
   p(0, 3) = p(3, 0) = 1e15;  // vx correlated with px
   Ekf<ThrustAttitude> ekf(model, params);
   ekf.reset(x, p);
-  GnssFix fix;
-  fix.position = Eigen::Vector3d(1.2, 1.9, 3.1);
-  fix.sigma = 0.3;
+  GnssFix fix = fix_at(Eigen::Vector3d(1.2, 1.9, 3.1), 0.3);
   const EkfUpdateResult result = ekf.update_position(fix);
   ASSERT_TRUE(result.accepted);
   EXPECT_LT(result.nis, 1.0);
