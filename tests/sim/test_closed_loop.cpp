@@ -298,6 +298,9 @@ TEST(ClosedLoop, TheRouteBudgetOfTheScenarioIsThePlannersBudget) {
   ASSERT_TRUE(starved_plan.search_exhausted);
   ASSERT_EQ(starved_plan.status, RouteStatus::NoPath);
 
+  // Exact comparison: without a clock in the loop (on a slow build, such as the sanitizers',
+  // a solve cut short by the time limit ends at another iterate; CI's failed at step 62).
+  s.controller.solver.time_limit = std::numeric_limits<double>::infinity();
   const RunResult guided = simulate(s);
   s.guidance.max_search_work = scenario_limits::kMaxRouteSearchWork;
   const RunResult ample = simulate(s);
