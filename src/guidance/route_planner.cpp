@@ -501,19 +501,11 @@ const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vecto
   // budget (the kept route is repaired when the search ran out): a plan spends at most
   // 1.25 max_search_work.
   smoothing_budget_ = std::max(params_.max_search_work - stats_.search_work, params_.max_search_work / 4);
-  if (found) {
-    int n = 0;
-    for (int v = 1; v >= 0; v = parent_[v]) ++n;
-    int i = n;
-    for (int v = 1; v >= 0; v = parent_[v]) path_buffer_[--i] = node_position_[v];
-    stats_.search_length = cost_[1];
-    smooth(path_buffer_.data(), n, candidate_);
-    found = candidate_.size <= Route::kCapacity && candidate_.points[candidate_.size - 1] == target;
-  }
 
   // The previous route, repaired: the current start, then the farthest previous waypoint it
   // sees; every later segment must still be free. Its tests are charged like the smoothing's
-  // (out of work, it is not kept).
+  // (out of work, it is not kept), and come before the new route's smoothing, so that what
+  // that smoothing spends does not decide whether the kept route survives (the hysteresis).
   bool kept = false;
   if (has_route_ && route_.size >= 2) {
     path_buffer_[0] = start;
@@ -526,14 +518,28 @@ const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vecto
       bool free = true;
       for (int j = from; j + 1 < route_.size && free; ++j)
         free = smoothing_free(route_.points[j], route_.points[j + 1]);
-      if (free) {
-        int n = 0;
-        path_buffer_[n++] = start;
-        for (int j = from; j < route_.size; ++j) path_buffer_[n++] = route_.points[j];
-        smooth(path_buffer_.data(), n, kept_);
+      if (free) {  // at most route_.size points: start, then points from..size - 1
+        kept_.size = 0;
+        kept_.points[kept_.size++] = start;
+        for (int j = from; j < route_.size; ++j) kept_.points[kept_.size++] = route_.points[j];
         kept = true;
       }
     }
+  }
+
+  if (found) {
+    int n = 0;
+    for (int v = 1; v >= 0; v = parent_[v]) ++n;
+    int i = n;
+    for (int v = 1; v >= 0; v = parent_[v]) path_buffer_[--i] = node_position_[v];
+    stats_.search_length = cost_[1];
+    smooth(path_buffer_.data(), n, candidate_);
+    found = candidate_.size <= Route::kCapacity && candidate_.points[candidate_.size - 1] == target;
+  }
+  if (kept) {  // re-tightened with what is left (out of work, as repaired: every segment is free)
+    const int n = kept_.size;
+    std::copy(kept_.points.begin(), kept_.points.begin() + n, path_buffer_.begin());
+    smooth(path_buffer_.data(), n, kept_);
   }
 
   if (kept && (!found || candidate_.length >= (1.0 - params_.switch_fraction) * kept_.length)) {

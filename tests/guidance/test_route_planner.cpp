@@ -461,7 +461,7 @@ TEST(RoutePlanner, SmoothingInALargeFieldTestsOnlyTheSpheresNearTheRoute) {
 // A search that takes the whole budget leaves the smoothing a quarter of it: 200 small spheres
 // near the line, whose smoothing takes 2.8e6 units, get 1.4e6. The smoothing stops within
 // its share, and the route is still free of every sphere, shorter than the graph's path and
-// no shorter than the route smoothed in full.
+// no shorter than the route smoothed in full; the next plan keeps it.
 TEST(RoutePlanner, ASmoothingOutOfWorkLeavesAFreeRouteWithinItsShare) {
   const Vector3d start(0, 0, 0), target(30, 0, 0);
   std::mt19937 rng(3);
@@ -495,6 +495,17 @@ TEST(RoutePlanner, ASmoothingOutOfWorkLeavesAFreeRouteWithinItsShare) {
   EXPECT_EQ(cut.points[cut.size - 1], target);
   EXPECT_LE(cut.length, starved.stats().search_length + 1e-9);
   EXPECT_GE(cut.length, smoothed.length - 1e-9);
+
+  // The next plan, 5 cm on: its new route's smoothing runs out again, but the kept route was
+  // repaired before it and is kept (the hysteresis does not depend on what is left).
+  const Route first = cut;
+  const Vector3d moved = start + 0.05 * (first.points[1] - start).normalized();
+  const Route& next = starved.plan(moved, target, spheres, 0.0);
+  EXPECT_TRUE(starved.stats().smoothing_cut);
+  EXPECT_EQ(starved.stats().status, RouteStatus::Kept);
+  EXPECT_EQ(next.points[0], moved);
+  EXPECT_GE(route_clearance(next, spheres, params.inflation, 0.0), -1e-9);
+  EXPECT_LE(next.length, first.length);
 }
 
 TEST(RoutePlanner, RejectsBadParameters) {
