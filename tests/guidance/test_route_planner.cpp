@@ -440,8 +440,8 @@ TEST(RoutePlanner, ALargeFieldGetsARouteFromItsNearestSpheres) {
 // 10000 spheres (the planner's most), one across the line and the rest in a grid 40 m above
 // it. The smoothing tests the segments near the route only against the spheres near it (the
 // same answers: the rest cannot touch them): 1.9e4 units of work here, where testing each
-// against all 10000 spheres took 0.28 s a plan (and now would exceed its share and leave the
-// route less taut).
+// against all 10000 spheres made a plan take 0.18 s (and now would exceed its share and leave
+// the route less taut).
 TEST(RoutePlanner, SmoothingInALargeFieldTestsOnlyTheSpheresNearTheRoute) {
   const Vector3d start(0, 0, 0), target(30, 0, 0);
   const std::vector<Sphere> spheres = sidestep::fixtures::far_grid(kMaxRouteSpheres);

@@ -82,8 +82,8 @@ struct RoutePlannerParams {
   /// spheres took 0.6 s every step. The smoothing and the kept route's repair spend what it
   /// left, at least a quarter of this (stats().smoothing_work); out of work, the route is left
   /// less taut (stats().smoothing_cut), or the kept route is not repaired. Before they were
-  /// budgeted and tested only the near spheres, smoothing a route past one sphere in a field
-  /// of 10000 took 0.28 s.
+  /// budgeted and tested only the near spheres, a plan past one sphere in a field of 10000
+  /// took 0.18 s, nearly all of it smoothing (now 18 ms).
   long long max_search_work = 10'000'000;
 };
 
