@@ -210,13 +210,16 @@ int RoutePlanner::heap_pop() {
 
 bool RoutePlanner::search(const Eigen::Vector3d& start, const Eigen::Vector3d& target) {
   const int samples = params_.samples_per_sphere;
-  // The work budget (RoutePlannerParams::max_search_work): false once it is spent.
+  // The work budget (RoutePlannerParams::max_search_work): false, and nothing charged, when
+  // `units` more would exceed it, so that search_work never reads above the budget.
   const long long segment_cost = num_balls_ + 1;
   const auto spend = [&](long long units) {
+    if (units > params_.max_search_work - stats_.search_work) {
+      stats_.search_exhausted = true;
+      return false;
+    }
     stats_.search_work += units;
-    if (stats_.search_work <= params_.max_search_work) return true;
-    stats_.search_exhausted = true;
-    return false;
+    return true;
   };
   // Which balls carry nodes: all of them, in order, when checking every node against every
   // ball fits in a quarter of the budget; else the ones nearest the start-target segment, as

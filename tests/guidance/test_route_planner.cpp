@@ -402,6 +402,7 @@ TEST(RoutePlanner, ASearchOutOfWorkKeepsAFreeRouteOrGivesNone) {
   const Vector3d moved(0.05, 0.0, 0.0);
   const Route& kept = planner.plan(moved, target, spheres, 0.0);
   EXPECT_TRUE(planner.stats().search_exhausted);
+  EXPECT_LE(planner.stats().search_work, work);  // the charge that did not fit is not counted
   EXPECT_EQ(planner.stats().status, RouteStatus::Kept);
   EXPECT_EQ(kept.points[0], moved);
   EXPECT_NEAR(kept.length, first.length, 0.1);
@@ -410,6 +411,7 @@ TEST(RoutePlanner, ASearchOutOfWorkKeepsAFreeRouteOrGivesNone) {
   planner.reset();  // no kept route
   const Route& none = planner.plan(moved, target, spheres, 0.0);
   EXPECT_TRUE(planner.stats().search_exhausted);
+  EXPECT_LE(planner.stats().search_work, work);
   EXPECT_EQ(planner.stats().status, RouteStatus::NoPath);
   EXPECT_EQ(none.size, 2);
 }

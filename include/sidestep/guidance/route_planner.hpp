@@ -114,7 +114,7 @@ struct RoutePlannerStats {
   int expansions = 0;       ///< A* nodes closed
   int edge_checks = 0;      ///< segment-vs-all-spheres tests in the search
   double search_length = 0; ///< length of the raw graph path (m), 0 if not searched
-  long long search_work = 0;     ///< work the search spent (RoutePlannerParams::max_search_work)
+  long long search_work = 0;     ///< work the search spent, <= RoutePlannerParams::max_search_work
   bool search_exhausted = false; ///< the search stopped at max_search_work
   long long smoothing_work = 0;  ///< work the smoothing and the kept route's repair spent
   bool smoothing_cut = false;    ///< they stopped at their share (see max_search_work)
