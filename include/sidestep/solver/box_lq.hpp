@@ -40,6 +40,17 @@
 // - It terminates exactly: once the face is right, the full Newton step lands on the
 //   minimiser of that face; if every held component has a multiplier of the right sign,
 //   the point satisfies the KKT conditions exactly (to rounding) and the solve ends.
+// - Not a primal-dual active-set method (Hintermueller, Ito and Kunisch 2002: take the face
+//   minimiser, then hold every free component outside the box and release every held one
+//   whose multiplier has the wrong sign, all at once), although each of its iterations is one
+//   Riccati sweep and it often needs only a few: with the seed's zero input weight a face
+//   minimiser overshoots far along the nearly flat directions, and the method does not
+//   settle. A prototype run before the active-set phase (2026-12-25, not kept; the recorded
+//   cases of bench/peers/run replayed by peer_cases, N = 20) solved the later QPs of a step in
+//   one to three iterations but the first, the one that matters (20-40 active-set iterations
+//   here), in none: allowed 30 iterations, it still changed 6 to 27 bounds in each of them.
+//   Falling back after 10 iterations, the median step rose from 0.146 to
+//   0.223 ms (static-obstacle) and 0.165 to 0.257 ms (dynamic-obstacle).
 // - The Riccati factorisation depends only on which components are free at each stage,
 //   not on x_0, the linear terms, c_k or the bound values. It is cached stage by stage
 //   (stage k is reused while the free sets and data of stages k..N-1 are unchanged), across
