@@ -4,15 +4,20 @@
 // blocked by at least the first one. The fresh plan also takes 150 and 400 spheres, which
 // fill the field's box: there the search runs out of its work budget (status 3, NoPath), the
 // price of a bound on each step's planning time. Then large fields whose route passes one
-// sphere (1000 and 10000 spheres: the smoothing tests only the spheres near the route), and
-// last, a target no route reaches.
+// sphere (1000 and 10000 spheres: the smoothing tests only the spheres near the route), a
+// target no route reaches, and the shipped wall with one hole, whose route only the mission
+// plan's larger budget finds.
 
 #include <benchmark/benchmark.h>
 
+#include <span>
+#include <string>
 #include <vector>
 
 #include "../tests/support/sphere_fields.hpp"
 #include "sidestep/guidance/route_planner.hpp"
+#include "sidestep/io/scenario_loader.hpp"
+#include "sidestep/sim/closed_loop.hpp"
 
 namespace {
 
@@ -78,6 +83,32 @@ void BM_RoutePlannerReplan(benchmark::State& state) {
   state.counters["expansions"] = planner.stats().expansions;
 }
 
+// scenarios/wall-with-hole.yaml, planned as the simulator plans it (route_planner_params,
+// the spheres as the scenario has them, without the run's uncertainty margin): the mission
+// plan before the first step (mission_search_work, 4e8 units) finds the hole; a step's plan
+// from the start (max_search_work, 1e7) runs out and has no route. The first costs once per
+// flight, the second every step in which the kept route has to stand in.
+void wall_plans(benchmark::State& state, bool mission) {
+  const sidestep::Scenario s =
+      sidestep::load_scenario(std::string(SIDESTEP_SOURCE_DIR) + "/scenarios/wall-with-hole.yaml");
+  RoutePlanner planner(sidestep::route_planner_params(s));
+  const std::span<const Sphere> spheres(s.obstacles);
+  for (auto _ : state) {
+    planner.reset();
+    const sidestep::Route& route =
+        mission ? planner.plan_with_budget(s.start_position, s.target_position, spheres, 0.0,
+                                           sidestep::mission_search_work(s))
+                : planner.plan(s.start_position, s.target_position, spheres, 0.0);
+    benchmark::DoNotOptimize(route.length);
+  }
+  state.counters["search_work"] = static_cast<double>(planner.stats().search_work);
+  state.counters["length_m"] = planner.route().length;
+  state.counters["status"] = static_cast<double>(planner.stats().status);
+}
+
+void BM_RoutePlannerWallMissionPlan(benchmark::State& state) { wall_plans(state, true); }
+void BM_RoutePlannerWallStepPlan(benchmark::State& state) { wall_plans(state, false); }
+
 void BM_RoutePlannerReference(benchmark::State& state) {
   const auto spheres = dense_field(10);
   RoutePlanner planner(RoutePlannerParams{.inflation = 0.7, .max_spheres = 64});
@@ -95,5 +126,7 @@ BENCHMARK(BM_RoutePlannerFreshPlan)->Arg(1)->Arg(10)->Arg(50)->Arg(150)->Arg(400
 BENCHMARK(BM_RoutePlannerReplan)->Arg(1)->Arg(10)->Arg(50)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_RoutePlannerLargeField)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RoutePlannerEnclosedTarget)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RoutePlannerWallMissionPlan)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RoutePlannerWallStepPlan)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RoutePlannerReference)->Unit(benchmark::kMicrosecond);
 BENCHMARK_MAIN();

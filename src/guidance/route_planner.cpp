@@ -19,6 +19,8 @@ constexpr char kClosed = 1;
 constexpr char kInvalid = 2;
 // A sphere that contains the start or the target shrinks to this fraction of its distance.
 constexpr double kShrink = 1.0 - 1e-6;
+// Points closer than this (m) are one point: a rejoined route does not repeat one.
+constexpr double kSamePoint = 1e-9;
 
 }  // namespace
 
@@ -34,6 +36,8 @@ double segment_point_distance(const Eigen::Vector3d& a, const Eigen::Vector3d& b
 RoutePlanner::RoutePlanner(const RoutePlannerParams& params) : params_(params) {
   if (!finite_nonnegative(params.inflation))
     throw std::invalid_argument("RoutePlanner: inflation must be finite and >= 0");
+  if (!finite_nonnegative(params.keep_slack))
+    throw std::invalid_argument("RoutePlanner: keep_slack must be finite and >= 0");
   // The upper bounds keep 2 + max_spheres * samples_per_sphere (the graph's nodes) and the
   // samples' O(samples^2) setup within int and within reason.
   if (params.max_spheres < 0 || params.max_spheres > kMaxRouteSpheres)
@@ -104,7 +108,8 @@ int RoutePlanner::blocking_ball(const Eigen::Vector3d& a, const Eigen::Vector3d&
     const Eigen::Vector3d ac = ball.center - a;
     double s = 0.0;
     if (length_sq > 0.0) s = std::clamp(ac.dot(ab) / length_sq, 0.0, 1.0);
-    if ((s * ab - ac).squaredNorm() < ball.radius * ball.radius) return j;
+    const double radius = ball.radius - slack_;
+    if (radius > 0.0 && (s * ab - ac).squaredNorm() < radius * radius) return j;
   }
   return -1;
 }
@@ -459,6 +464,60 @@ void RoutePlanner::smooth(Eigen::Vector3d* buffer, int n, Route& out) {
 
 // ---- plan ----
 
+bool RoutePlanner::route_free_from(int from) {
+  slack_ = std::min(params_.keep_slack, params_.inflation);
+  bool free = true;
+  for (int j = from; j + 1 < route_.size && free; ++j)
+    free = smoothing_free(route_.points[j], route_.points[j + 1]);
+  slack_ = 0.0;
+  return free;
+}
+
+bool RoutePlanner::rejoin_route(const Eigen::Vector3d& start) {
+  // The point of the route nearest the start, on segment `segment`.
+  int segment = 0;
+  Eigen::Vector3d rejoin = route_.points[0];
+  double nearest = kInfinity;
+  for (int j = 0; j + 1 < route_.size; ++j) {
+    const Eigen::Vector3d& a = route_.points[j];
+    const Eigen::Vector3d ab = route_.points[j + 1] - a;
+    const double length_sq = ab.squaredNorm();
+    const double s = length_sq > 0.0 ? std::clamp((start - a).dot(ab) / length_sq, 0.0, 1.0) : 0.0;
+    const Eigen::Vector3d c = a + s * ab;
+    const double distance_sq = (c - start).squaredNorm();
+    if (distance_sq < nearest) {
+      nearest = distance_sq;
+      segment = j;
+      rejoin = c;
+    }
+  }
+  const Eigen::Vector3d& next = route_.points[segment + 1];
+  // start, rejoin, then points segment + 1..size - 1.
+  if (route_.size - segment + 1 > Route::kCapacity) return false;
+  if (!smoothing_free(start, rejoin)) return false;
+  slack_ = std::min(params_.keep_slack, params_.inflation);  // [rejoin, next] is the route's
+  const bool part_free = smoothing_free(rejoin, next);
+  slack_ = 0.0;
+  if (!part_free || !route_free_from(segment + 1)) return false;
+  kept_.size = 0;
+  kept_.points[kept_.size++] = start;
+  // Not where it would repeat a point (the start on the route, or nearest at a waypoint).
+  if ((rejoin - start).norm() > kSamePoint && (rejoin - next).norm() > kSamePoint)
+    kept_.points[kept_.size++] = rejoin;
+  for (int j = segment + 1; j < route_.size; ++j) kept_.points[kept_.size++] = route_.points[j];
+  return true;
+}
+
+const Route& RoutePlanner::plan_with_budget(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
+                                            std::span<const Sphere> spheres, double t,
+                                            long long max_search_work) {
+  const long long per_step = params_.max_search_work;
+  params_.max_search_work = std::max(1LL, max_search_work);
+  plan(start, target, spheres, t);
+  params_.max_search_work = per_step;
+  return route_;
+}
+
 const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
                                 std::span<const Sphere> spheres, double t) {
   stats_ = RoutePlannerStats{};
@@ -506,7 +565,8 @@ const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vecto
   smoothing_budget_ = std::max(params_.max_search_work - stats_.search_work, params_.max_search_work / 4);
 
   // The previous route, repaired: the current start, then the farthest previous waypoint it
-  // sees; every later segment must still be free. Its tests are charged like the smoothing's
+  // sees (or, seeing none, the route's nearest point: rejoin_route); every later segment must
+  // still be free, of the spheres inflated by inflation - keep_slack. Its tests are charged like the smoothing's
   // (out of work, it is not kept), and come before the new route's smoothing, so that what
   // that smoothing spends does not decide whether the kept route survives (the hysteresis).
   bool kept = false;
@@ -518,15 +578,14 @@ const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vecto
     for (int j = route_.size - 1; j >= 1 && from < 0; --j)
       if (smoothing_free(start, route_.points[j])) from = j;
     if (from >= 1) {
-      bool free = true;
-      for (int j = from; j + 1 < route_.size && free; ++j)
-        free = smoothing_free(route_.points[j], route_.points[j + 1]);
-      if (free) {  // at most route_.size points: start, then points from..size - 1
+      if (route_free_from(from)) {  // at most route_.size points: start, then points from..size - 1
         kept_.size = 0;
         kept_.points[kept_.size++] = start;
         for (int j = from; j < route_.size; ++j) kept_.points[kept_.size++] = route_.points[j];
         kept = true;
       }
+    } else {
+      kept = rejoin_route(start);
     }
   }
 

@@ -206,6 +206,13 @@ RunResult run_closed_loop(const Scenario& s, const std::atomic<bool>* cancel) {
     row.uncertainty_margin = n_known > 0 ? inflated[0].radius - known[0].radius : 0.0;
 
     const std::span<const Sphere> avoid(inflated.data(), static_cast<std::size_t>(n_known));
+    if (use_guidance && k == 0) {
+      // The mission plan, before the first step and outside its time: a larger budget, so
+      // that a field which defeats a step's search (a wall with a hole) still gets a route,
+      // which the steps' plans then keep while it is free.
+      planner->plan_with_budget(x_for_controller.template head<3>(), s.target_position, avoid, t,
+                                mission_search_work(s));
+    }
     const auto started = std::chrono::steady_clock::now();
     ControlCommand command;
     if (use_guidance) {
@@ -262,6 +269,10 @@ RoutePlannerParams route_planner_params(const Scenario& scenario) {
   params.lookahead = scenario.controller.horizon * scenario.dt;
   params.max_search_work = scenario.guidance.max_search_work;
   return params;
+}
+
+long long mission_search_work(const Scenario& scenario) {
+  return std::max(40 * RoutePlannerParams{}.max_search_work, scenario.guidance.max_search_work);
 }
 
 RunResult simulate(const Scenario& scenario, const std::atomic<bool>* cancel) {

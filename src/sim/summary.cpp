@@ -47,10 +47,9 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
     params.inflation = s.safety_margin;
     params.max_spheres = static_cast<int>(s.obstacles.size());
     params.lookahead = 0.0;  // the spheres as they stand at t = 0
-    // Once per run, not in a control step: 40 times the default per-step budget (~0.3 s for
-    // a dense field of 150 spheres that the flight's planner gives up on), or the scenario's
-    // own per-step budget where that is larger.
-    params.max_search_work = std::max(40 * RoutePlannerParams{}.max_search_work, s.guidance.max_search_work);
+    // Once per run, not in a control step (~0.3 s for a dense field of 150 spheres that a
+    // step's search gives up on), as the flight's mission plan.
+    params.max_search_work = mission_search_work(s);
     RoutePlanner planner(params);
     const Route& route = planner.plan(s.start_position, s.target_position, s.obstacles, 0.0);
     // NoPath's route is the straight segment through the spheres: no length to report.

@@ -46,6 +46,16 @@ double route_clearance(const Route& route, const std::vector<Sphere>& spheres, d
   return clearance;
 }
 
+// The point of the polyline at arc length s (clamped to its ends).
+Vector3d point_along(const Route& route, double s) {
+  for (int i = 0; i + 1 < route.size; ++i) {
+    const double length = (route.points[i + 1] - route.points[i]).norm();
+    if (s <= length && length > 0.0) return route.points[i] + s / length * (route.points[i + 1] - route.points[i]);
+    s -= length;
+  }
+  return route.points[route.size - 1];
+}
+
 double polyline_length(const Route& route) {
   double length = 0.0;
   for (int i = 0; i + 1 < route.size; ++i) length += (route.points[i + 1] - route.points[i]).norm();
@@ -520,6 +530,83 @@ TEST(RoutePlanner, RejectsBadParameters) {
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.switch_fraction = 1.0}), std::invalid_argument);
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.max_search_work = 0}), std::invalid_argument);
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.lookahead = NAN}), std::invalid_argument);
+  EXPECT_THROW(RoutePlanner(RoutePlannerParams{.keep_slack = -0.1}), std::invalid_argument);
+  EXPECT_THROW(RoutePlanner(RoutePlannerParams{.keep_slack = NAN}), std::invalid_argument);
+}
+
+// A wall of 117 spheres whose one hole is off the line (fixtures::wall_with_hole): a control
+// step's search (a budget of 1e5 here) gives up on it, and the mission plan before the flight
+// (plan_with_budget) finds the way through the hole. The steps then keep that route while the
+// drone strays from it by up to 0.17 m per axis and the spheres grow and shrink by 5 mm from
+// step to step (an uncertainty margin that rises between two estimates): every route starts
+// at the drone, ends at the target, passes through the hole and clears the spheres inflated
+// by inflation - keep_slack, and each step spends at most its own budget again. (Near the
+// hole a step's search finds a route of its own, and past the wall the way is direct.) Without the
+// slack (keep_slack 0) a route tangent to a sphere that grew is dropped, and the step has none.
+TEST(RoutePlanner, AWallThatDefeatsAStepsSearchIsCrossedOnTheMissionPlansRoute) {
+  const Vector3d start(0, 0, 0), target(12, 0, 0);
+  const std::vector<Sphere> wall = sidestep::fixtures::wall_with_hole();
+  const RoutePlannerParams params{.inflation = 0.4, .max_spheres = 117, .max_search_work = 100'000};
+  RoutePlanner step_only(params);
+  step_only.plan(start, target, wall, 0.0);
+  ASSERT_EQ(step_only.stats().status, RouteStatus::NoPath);
+  ASSERT_TRUE(step_only.stats().search_exhausted);
+
+  // The steps' plans along the mission route; returns how many had no route.
+  const auto fly = [&](double keep_slack) {
+    RoutePlannerParams with_slack = params;
+    with_slack.keep_slack = keep_slack;
+    RoutePlanner planner(with_slack);
+    const Route mission = planner.plan_with_budget(start, target, wall, 0.0, 400'000'000);
+    EXPECT_EQ(planner.stats().status, RouteStatus::Planned);
+    EXPECT_GE(route_clearance(mission, wall, params.inflation, 0.0), -1e-9);
+    std::mt19937 rng(5);
+    std::uniform_real_distribution<double> offset(-0.17, 0.17);
+    int none = 0, kept = 0;
+    for (int k = 1; k <= 40; ++k) {
+      std::vector<Sphere> spheres = wall;
+      for (Sphere& sphere : spheres) sphere.radius += 0.005 * (k % 2);
+      const auto clear = [&](const Vector3d& p) {
+        return std::all_of(spheres.begin(), spheres.end(), [&](const Sphere& sphere) {
+          return (p - sphere.center).norm() - sphere.radius > params.inflation;
+        });
+      };
+      Vector3d here = mission.points[0];
+      for (;;) {  // a point near the mission route, outside the inflated spheres
+        const double dx = offset(rng);
+        const double dy = offset(rng);
+        const double dz = offset(rng);
+        here = point_along(mission, mission.length * k / 45.0) + Vector3d(dx, dy, dz);
+        if (clear(here)) break;
+      }
+      const Route& route = planner.plan(here, target, spheres, 0.0);
+      EXPECT_LE(planner.stats().search_work, params.max_search_work) << "step " << k;
+      if (planner.stats().status == RouteStatus::NoPath) {
+        ++none;
+        continue;
+      }
+      if (planner.stats().status == RouteStatus::Kept) ++kept;
+      EXPECT_EQ(route.points[0], here);
+      EXPECT_EQ(route.points[route.size - 1], target);
+      EXPECT_GE(route_clearance(route, spheres, params.inflation - keep_slack, 0.0), -1e-9)
+          << "step " << k;
+      // Through the hole: where the route crosses the wall's plane.
+      for (int i = 0; i + 1 < route.size; ++i) {
+        const Vector3d& a = route.points[i];
+        const Vector3d& b = route.points[i + 1];
+        if ((a.x() - 6.0) * (b.x() - 6.0) > 0.0 || a.x() == b.x()) continue;
+        const Vector3d crossing = a + (6.0 - a.x()) / (b.x() - a.x()) * (b - a);
+        EXPECT_NEAR(crossing.y(), 2.0, 0.4) << "step " << k;
+        EXPECT_NEAR(crossing.z(), 0.4, 0.4) << "step " << k;
+      }
+    }
+    if (keep_slack > 0.0) {
+      EXPECT_GE(kept, 15);  // the rest: Planned near the hole, Direct past it
+    }
+    return none;
+  };
+  EXPECT_EQ(fly(params.keep_slack), 0);
+  EXPECT_GT(fly(0.0), 0);
 }
 
 }  // namespace

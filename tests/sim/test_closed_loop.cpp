@@ -11,6 +11,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "../support/sphere_fields.hpp"
 #include "sidestep/guidance/route_planner.hpp"
 #include "sidestep/io/scenario_loader.hpp"
 #include "sidestep/sim/closed_loop.hpp"
@@ -280,9 +281,9 @@ TEST(ClosedLoop, GuidanceShortensTheFlightAroundASphereOnTheLine) {
 
 // guidance.max_search_work reaches the planner. The least budget the loader takes cannot
 // route round the one sphere (the planner set up as the simulator sets it up runs out), and
-// the flight differs: the references run along the straight line, the NMPC's constraints
-// alone keep the drone out, still safely. A budget far above what the route costs flies the
-// default's flight exactly.
+// the flight differs: the route is the mission plan's (planned before the first step with its
+// own budget), which the steps keep but can re-tighten only within their small share, still
+// safely. A budget far above what the route costs flies the default's flight exactly.
 TEST(ClosedLoop, TheRouteBudgetOfTheScenarioIsThePlannersBudget) {
   Scenario s = load("sphere-on-line");
   ASSERT_EQ(s.guidance.type, GuidanceKind::Route);
@@ -318,6 +319,68 @@ TEST(ClosedLoop, TheRouteBudgetOfTheScenarioIsThePlannersBudget) {
         largest_difference, (starved.log.steps[k].position - guided.log.steps[k].position).norm());
   }
   EXPECT_GT(largest_difference, 0.1);
+}
+
+// A wall of 117 spheres across the line with one hole off it (fixtures::wall_with_hole),
+// with a step's route budget of 1e5, which the search spends without finding the hole: the
+// mission plan before the first step finds it, and the drone flies through it to the target,
+// without a collision and within 5 % of the shortest path. Without the mission plan it flew
+// at the wall along the straight line, too fast to stop, and hit it (clearance -0.006 m);
+// without the kept route's slack (RoutePlannerParams::keep_slack = 0), a millimetre's rise of
+// the uncertainty margin made the kept route look blocked at step 5, and the same happened
+// (-0.04 m).
+TEST(ClosedLoop, AWallWithAHoleIsFlownThroughOnTheMissionPlansRoute) {
+  Scenario s = load("nonlinear-free");
+  s.duration = 8.0;
+  s.start_position = Eigen::Vector3d::Zero();
+  s.start_velocity = Eigen::Vector3d::Zero();
+  s.start_attitude = Eigen::Vector2d::Zero();
+  s.target_position = Eigen::Vector3d(12, 0, 0);
+  s.obstacles = fixtures::wall_with_hole();
+  s.safety_margin = 0.1;
+  s.controller.horizon = 20;
+  s.guidance.type = GuidanceKind::Route;
+  s.guidance.max_search_work = 100'000;
+  RoutePlanner step_only(route_planner_params(s));
+  step_only.plan(s.start_position, s.target_position, s.obstacles, 0.0);
+  ASSERT_EQ(step_only.stats().status, RouteStatus::NoPath);
+
+  const RunResult run = simulate(s);
+  EXPECT_TRUE(run.summary.reached);
+  EXPECT_FALSE(run.summary.collision);
+  ASSERT_TRUE(run.summary.min_clearance.has_value());
+  EXPECT_GT(*run.summary.min_clearance, 0.05);
+  ASSERT_TRUE(run.summary.shortest_path_length.has_value());
+  EXPECT_LT(run.summary.path_length, 1.05 * *run.summary.shortest_path_length);
+}
+
+// The shipped wall (scenarios/wall-with-hole.yaml, 221 spheres) is the case the mission plan
+// is for at the default budget: planned as the simulator plans, a step's search runs out and
+// the mission plan's finds the way through the hole (where its route crosses the wall's
+// plane). Flying it takes seconds, so the flight itself is checked by the smaller wall above.
+TEST(ClosedLoop, TheShippedWallNeedsTheMissionPlansBudget) {
+  const Scenario s = load("wall-with-hole");
+  ASSERT_EQ(s.guidance.type, GuidanceKind::Route);
+  RoutePlanner planner(route_planner_params(s));
+  planner.plan(s.start_position, s.target_position, s.obstacles, 0.0);
+  EXPECT_EQ(planner.stats().status, RouteStatus::NoPath);
+  EXPECT_TRUE(planner.stats().search_exhausted);
+  planner.reset();
+  const Route& route = planner.plan_with_budget(s.start_position, s.target_position, s.obstacles,
+                                                0.0, mission_search_work(s));
+  ASSERT_EQ(planner.stats().status, RouteStatus::Planned);
+  EXPECT_LE(planner.stats().search_work, mission_search_work(s));
+  int crossings = 0;
+  for (int i = 0; i + 1 < route.size; ++i) {
+    const Eigen::Vector3d& a = route.points[i];
+    const Eigen::Vector3d& b = route.points[i + 1];
+    if ((a.x() - 15.0) * (b.x() - 15.0) > 0.0 || a.x() == b.x()) continue;
+    const Eigen::Vector3d crossing = a + (15.0 - a.x()) / (b.x() - a.x()) * (b - a);
+    EXPECT_NEAR(crossing.y(), 4.4, 0.4);
+    EXPECT_NEAR(crossing.z(), 0.4, 0.4);
+    ++crossings;
+  }
+  EXPECT_EQ(crossings, 1);
 }
 
 TEST(ClosedLoop, NonlinearFreeReachesItsTargetAndStaysThere) {

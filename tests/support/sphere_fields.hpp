@@ -64,4 +64,21 @@ inline std::vector<Sphere> far_grid(int count) {
   return spheres;
 }
 
+/// A wall across the line from (0, 0, 0) to (12, 0, 0): spheres of radius 0.5 on an 11 x 11
+/// grid of spacing 0.8 m in the plane x = 6 (y and z from -4 to 4), with the four about
+/// (6, 2.0, 0.4) left out, so that the only way through is a hole in it off the line. Inflated
+/// by 0.4 m (the closed loop's planner with a safety margin of 0.1 m) the spheres overlap and
+/// the hole leaves a free ball of radius 0.36 m. 117 spheres: too many for a step's search to
+/// find the hole with a budget of 1e5, not for the mission plan's 4e8.
+inline std::vector<Sphere> wall_with_hole() {
+  std::vector<Sphere> spheres;
+  for (int iy = -5; iy <= 5; ++iy) {
+    for (int iz = -5; iz <= 5; ++iz) {
+      if ((iy == 2 || iy == 3) && (iz == 0 || iz == 1)) continue;
+      spheres.push_back(Sphere{Eigen::Vector3d(6.0, 0.8 * iy, 0.8 * iz), Eigen::Vector3d::Zero(), 0.5});
+    }
+  }
+  return spheres;
+}
+
 }  // namespace sidestep::fixtures

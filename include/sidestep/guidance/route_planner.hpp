@@ -35,10 +35,17 @@
 //    for planning to just exclude that point, so a route still exists; the NMPC's hard
 //    constraint pushes the drone out.
 //  * Hysteresis: each plan also repairs the previous route (current start, then the farthest
-//    previous waypoint visible from it, the rest unchanged) and re-tightens it. The new search
-//    result replaces it only if shorter by more than `switch_fraction`, or if the old route is
-//    blocked, or the target moved. Two mirror-image routes around a centred sphere differ in
-//    length by far less than that, so perturbed starts never flip the side.
+//    previous waypoint visible from it, or, with none in sight, the route's nearest point;
+//    the rest unchanged) and re-tightens it. The new search result replaces it only if
+//    shorter by more than `switch_fraction`, or if the old route is blocked, or the target
+//    moved. Two mirror-image routes around a centred sphere differ in length by far less than
+//    that, so perturbed starts never flip the side. The old route's own segments are tested
+//    against the spheres inflated by inflation - keep_slack: the tightening leaves a route
+//    tangent to its spheres, and the closed loop's spheres grow and shrink by millimetres
+//    with the uncertainty margin of each estimate.
+//  * Mission plan: plan_with_budget() plans once with a larger budget, before the flight.
+//    Where a step's search runs out (a wall of spheres with one hole), the steps keep that
+//    route (the hysteresis) instead of flying at the wall with no route.
 //
 // Memory: everything is sized in the constructor from max_spheres and samples_per_sphere;
 // plan() and reference() allocate nothing and never throw.
@@ -73,6 +80,12 @@ struct RoutePlannerParams {
   double lookahead = 1.0;         ///< (s) >= 0; a moving sphere covers its sweep over this time
   double switch_fraction = 0.1;   ///< a new route must be this much shorter to replace the kept one, [0, 1)
   double target_tolerance = 1e-3; ///< (m) > 0; a target that moves more drops the kept route
+  /// (m) >= 0, at most `inflation` counts: the kept route stays while it clears the spheres
+  /// inflated by inflation - keep_slack, so that a sphere that grows by less (an uncertainty
+  /// margin that rises by a millimetre between two estimates) does not drop a route that the
+  /// tightening left tangent to it, where a step's search may find no other (a wall of
+  /// spheres with a hole). New routes and the smoothing's changes keep the full inflation.
+  double keep_slack = 0.1;
   int smoothing_sweeps = 40;      ///< tightening sweeps per subdivision round, >= 0
   /// Work one plan may spend, >= 1: a segment tested against b spheres costs b + 1, a node
   /// checked against them at setup b + 1, an expansion's relaxation of V nodes V (1-3 ns a
@@ -135,6 +148,15 @@ class RoutePlanner {
   const Route& plan(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
                     std::span<const Sphere> spheres, double t);
 
+  /// As plan(), with `max_search_work` (>= 1; smaller counts as 1) in place of the
+  /// parameter's for this plan only: the plan before the flight (the mission plan), which may
+  /// take far longer than a control step. Its route is the one the next plan() keeps while it
+  /// is still free (the hysteresis): in a field whose search exceeds a step's budget (a wall
+  /// of spheres with a hole), the flight then follows it instead of getting NoPath at every
+  /// step. Allocation-free; never throws.
+  const Route& plan_with_budget(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
+                                std::span<const Sphere> spheres, double t, long long max_search_work);
+
   /// Forgets the previous route (no hysteresis on the next plan).
   void reset() { has_route_ = false; }
 
@@ -185,6 +207,14 @@ class RoutePlanner {
   // balls within 1.5 radii of it, in index order.
   void select_near_balls(const Eigen::Vector3d* buffer, int n);
   bool search(const Eigen::Vector3d& start, const Eigen::Vector3d& target);
+  // The kept route's repair when no later waypoint is in sight of the start (the drone pushed
+  // off the route, or a sphere's edge now hiding the next waypoint): the start, the nearest
+  // point of the route, then the rest of it, into kept_, if all of that is still free. Charged
+  // as the smoothing; uses the near balls the repair selected.
+  bool rejoin_route(const Eigen::Vector3d& start);
+  // Whether the previous route's segments from waypoint `from` on are still free of the balls
+  // shrunk by keep_slack (the kept route's repair; charged as the smoothing).
+  bool route_free_from(int from);
   // Polyline in `buffer` (n points): string pulling in place, returns the new count.
   int string_pull(Eigen::Vector3d* buffer, int n);
   int subdivide(Eigen::Vector3d* buffer, int n, int capacity);
@@ -231,6 +261,7 @@ class RoutePlanner {
   Route route_;
   Route candidate_;
   Route kept_;
+  double slack_ = 0.0;  // taken off every ball's radius in blocking_ball (route_free_from)
   bool has_route_ = false;
   Eigen::Vector3d last_target_{Eigen::Vector3d::Zero()};
   RoutePlannerStats stats_;

@@ -137,6 +137,13 @@ RunResult simulate(const Scenario& scenario, const std::atomic<bool>* cancel);
 /// work budget.
 RoutePlannerParams route_planner_params(const Scenario& scenario);
 
+/// The search budget of the plans made once per run, outside the control steps: the route
+/// planned before the first step (RoutePlanner::plan_with_budget, which the flight keeps while
+/// it is free) and the summary's shortest path. 40 times the default per-step budget (up to
+/// ~1 s of planning, where a field defeats the per-step search), or the scenario's own
+/// per-step budget where that is larger.
+long long mission_search_work(const Scenario& scenario);
+
 /// The summary figures of a log (SPEC 5); pure function of the scenario and the log.
 RunSummary summarize(const Scenario& scenario, const RunLog& log);
 
