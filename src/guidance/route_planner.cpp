@@ -508,7 +508,8 @@ bool RoutePlanner::rejoin_route(const Eigen::Vector3d& start) {
   return true;
 }
 
-const Route& RoutePlanner::plan_with_budget(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
+const Route& RoutePlanner::plan_with_budget(const Eigen::Vector3d& start,
+                                            const Eigen::Vector3d& target,
                                             std::span<const Sphere> spheres, double t,
                                             long long max_search_work) {
   const long long per_step = params_.max_search_work;
@@ -566,9 +567,10 @@ const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vecto
 
   // The previous route, repaired: the current start, then the farthest previous waypoint it
   // sees (or, seeing none, the route's nearest point: rejoin_route); every later segment must
-  // still be free, of the spheres inflated by inflation - keep_slack. Its tests are charged like the smoothing's
-  // (out of work, it is not kept), and come before the new route's smoothing, so that what
-  // that smoothing spends does not decide whether the kept route survives (the hysteresis).
+  // still be free of the spheres inflated by inflation - keep_slack. Its tests are charged
+  // like the smoothing's (out of work, it is not kept), and come before the new route's
+  // smoothing, so that what that smoothing spends does not decide whether the kept route
+  // survives (the hysteresis).
   bool kept = false;
   if (has_route_ && route_.size >= 2) {
     path_buffer_[0] = start;

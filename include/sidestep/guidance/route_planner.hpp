@@ -85,6 +85,8 @@ struct RoutePlannerParams {
   /// margin that rises by a millimetre between two estimates) does not drop a route that the
   /// tightening left tangent to it, where a step's search may find no other (a wall of
   /// spheres with a hole). New routes and the smoothing's changes keep the full inflation.
+  /// Keep it below the buffer that `inflation` adds to the NMPC's safety radius (the
+  /// simulator's: 0.3 m), so that a kept route still stays off the controller's constraint.
   double keep_slack = 0.1;
   int smoothing_sweeps = 40;      ///< tightening sweeps per subdivision round, >= 0
   /// Work one plan may spend, >= 1: a segment tested against b spheres costs b + 1, a node
