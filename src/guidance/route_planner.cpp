@@ -99,7 +99,7 @@ bool RoutePlanner::segment_free(const Eigen::Vector3d& a, const Eigen::Vector3d&
 }
 
 int RoutePlanner::blocking_ball(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const int* subset,
-                                int count) const {
+                                int count, double slack) const {
   const Eigen::Vector3d ab = b - a;
   const double length_sq = ab.squaredNorm();
   for (int i = 0; i < count; ++i) {
@@ -108,7 +108,7 @@ int RoutePlanner::blocking_ball(const Eigen::Vector3d& a, const Eigen::Vector3d&
     const Eigen::Vector3d ac = ball.center - a;
     double s = 0.0;
     if (length_sq > 0.0) s = std::clamp(ac.dot(ab) / length_sq, 0.0, 1.0);
-    const double radius = ball.radius - slack_;
+    const double radius = ball.radius - slack;
     if (radius > 0.0 && (s * ab - ac).squaredNorm() < radius * radius) return j;
   }
   return -1;
@@ -146,14 +146,14 @@ void RoutePlanner::select_near_balls(const Eigen::Vector3d* buffer, int n) {
   }
 }
 
-int RoutePlanner::smoothing_blocker(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+int RoutePlanner::smoothing_blocker(const Eigen::Vector3d& a, const Eigen::Vector3d& b, double slack) {
   // A segment whose ends are in the (convex) box lies in it, and only a ball within its
   // radius of the box can meet it: the near balls give the same first blocker as all of them.
   const bool inside = (a.array() >= near_lo_.array()).all() && (a.array() <= near_hi_.array()).all() &&
                       (b.array() >= near_lo_.array()).all() && (b.array() <= near_hi_.array()).all();
   const int count = inside ? num_near_ : num_balls_;
   if (!afford(count + 1LL)) return kUnaffordable;
-  return blocking_ball(a, b, inside ? near_balls_.data() : nullptr, count);
+  return blocking_ball(a, b, inside ? near_balls_.data() : nullptr, count, slack);
 }
 
 // ---- indexed binary min-heap on cost_ + heuristic_ ----
@@ -465,40 +465,22 @@ void RoutePlanner::smooth(Eigen::Vector3d* buffer, int n, Route& out) {
 // ---- plan ----
 
 bool RoutePlanner::route_free_from(int from) {
-  slack_ = std::min(params_.keep_slack, params_.inflation);
-  bool free = true;
-  for (int j = from; j + 1 < route_.size && free; ++j)
-    free = smoothing_free(route_.points[j], route_.points[j + 1]);
-  slack_ = 0.0;
-  return free;
+  for (int j = from; j + 1 < route_.size; ++j)
+    if (!smoothing_free(route_.points[j], route_.points[j + 1], keep_slack())) return false;
+  return true;
 }
 
 bool RoutePlanner::rejoin_route(const Eigen::Vector3d& start) {
-  // The point of the route nearest the start, on segment `segment`.
-  int segment = 0;
-  Eigen::Vector3d rejoin = route_.points[0];
-  double nearest = kInfinity;
-  for (int j = 0; j + 1 < route_.size; ++j) {
-    const Eigen::Vector3d& a = route_.points[j];
-    const Eigen::Vector3d ab = route_.points[j + 1] - a;
-    const double length_sq = ab.squaredNorm();
-    const double s = length_sq > 0.0 ? std::clamp((start - a).dot(ab) / length_sq, 0.0, 1.0) : 0.0;
-    const Eigen::Vector3d c = a + s * ab;
-    const double distance_sq = (c - start).squaredNorm();
-    if (distance_sq < nearest) {
-      nearest = distance_sq;
-      segment = j;
-      rejoin = c;
-    }
-  }
+  const RoutePoint nearest = nearest_on_route(start);
+  const int segment = nearest.segment;
+  const Eigen::Vector3d& rejoin = nearest.point;
   const Eigen::Vector3d& next = route_.points[segment + 1];
   // start, rejoin, then points segment + 1..size - 1.
   if (route_.size - segment + 1 > Route::kCapacity) return false;
-  if (!smoothing_free(start, rejoin)) return false;
-  slack_ = std::min(params_.keep_slack, params_.inflation);  // [rejoin, next] is the route's
-  const bool part_free = smoothing_free(rejoin, next);
-  slack_ = 0.0;
-  if (!part_free || !route_free_from(segment + 1)) return false;
+  // [rejoin, next] is part of the route's own segment.
+  if (!smoothing_free(start, rejoin) || !smoothing_free(rejoin, next, keep_slack()) ||
+      !route_free_from(segment + 1))
+    return false;
   kept_.size = 0;
   kept_.points[kept_.size++] = start;
   // Not where it would repeat a point (the start on the route, or nearest at a waypoint).
@@ -623,24 +605,29 @@ const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vecto
 
 // ---- carrot ----
 
-double RoutePlanner::progress(const Eigen::Vector3d& position) const {
+RoutePlanner::RoutePoint RoutePlanner::nearest_on_route(const Eigen::Vector3d& position) const {
+  RoutePoint best;
+  if (route_.size > 0) best.point = route_.points[0];
   double best_distance = kInfinity;
-  double best_s = 0.0;
   double s = 0.0;
   for (int i = 0; i + 1 < route_.size; ++i) {
     const Eigen::Vector3d ab = route_.points[i + 1] - route_.points[i];
     const double length = ab.norm();
     double along = 0.0;
     if (length > 0.0) along = std::clamp((position - route_.points[i]).dot(ab) / length, 0.0, length);
-    const double distance =
-        (route_.points[i] + (length > 0.0 ? along / length : 0.0) * ab - position).squaredNorm();
+    const Eigen::Vector3d point = route_.points[i] + (length > 0.0 ? along / length : 0.0) * ab;
+    const double distance = (point - position).squaredNorm();
     if (distance < best_distance) {
       best_distance = distance;
-      best_s = s + along;
+      best = RoutePoint{i, s + along, point};
     }
     s += length;
   }
-  return best_s;
+  return best;
+}
+
+double RoutePlanner::progress(const Eigen::Vector3d& position) const {
+  return nearest_on_route(position).arc_length;
 }
 
 Eigen::Vector3d RoutePlanner::point_at(double s) const {

@@ -59,6 +59,7 @@
 
 #include <Eigen/Core>
 
+#include <algorithm>
 #include <array>
 #include <span>
 #include <vector>
@@ -195,15 +196,25 @@ class RoutePlanner {
 
   bool segment_free(const Eigen::Vector3d& a, const Eigen::Vector3d& b) const;
   // First ball (lowest index) of balls_[subset[0..count)] (of balls_[0..count) when subset
-  // is null) that the segment enters, or -1.
-  int blocking_ball(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const int* subset, int count) const;
+  // is null) that the segment enters, or -1; each ball's radius less `slack` (>= 0).
+  int blocking_ball(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const int* subset, int count,
+                    double slack = 0.0) const;
   // The smoothing's segment test: the same answer as blocking_ball over every ball, from the
   // near balls when both ends are in the near box; charged to the plan's work budget
   // (kUnaffordable when it cannot pay).
-  int smoothing_blocker(const Eigen::Vector3d& a, const Eigen::Vector3d& b);
-  bool smoothing_free(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
-    return smoothing_blocker(a, b) == -1;
+  int smoothing_blocker(const Eigen::Vector3d& a, const Eigen::Vector3d& b, double slack = 0.0);
+  bool smoothing_free(const Eigen::Vector3d& a, const Eigen::Vector3d& b, double slack = 0.0) {
+    return smoothing_blocker(a, b, slack) == -1;
   }
+  // The slack of the kept route's own segments (RoutePlannerParams::keep_slack).
+  double keep_slack() const { return std::min(params_.keep_slack, params_.inflation); }
+  // The point of the route nearest `position`: its segment, the arc length there, the point.
+  struct RoutePoint {
+    int segment = 0;
+    double arc_length = 0.0;
+    Eigen::Vector3d point = Eigen::Vector3d::Zero();
+  };
+  RoutePoint nearest_on_route(const Eigen::Vector3d& position) const;
   bool afford(long long units);
   // The near box (the polyline's bounding box, grown by a quarter of its diagonal) and the
   // balls within 1.5 radii of it, in index order.
@@ -263,7 +274,6 @@ class RoutePlanner {
   Route route_;
   Route candidate_;
   Route kept_;
-  double slack_ = 0.0;  // taken off every ball's radius in blocking_ball (route_free_from)
   bool has_route_ = false;
   Eigen::Vector3d last_target_{Eigen::Vector3d::Zero()};
   RoutePlannerStats stats_;
