@@ -591,11 +591,7 @@ TEST(RoutePlanner, AWallThatDefeatsAStepsSearchIsCrossedOnTheMissionPlansRoute) 
       EXPECT_GE(route_clearance(route, spheres, params.inflation - keep_slack, 0.0), -1e-9)
           << "step " << k;
       // Through the hole: where the route crosses the wall's plane.
-      for (int i = 0; i + 1 < route.size; ++i) {
-        const Vector3d& a = route.points[i];
-        const Vector3d& b = route.points[i + 1];
-        if ((a.x() - 6.0) * (b.x() - 6.0) > 0.0 || a.x() == b.x()) continue;
-        const Vector3d crossing = a + (6.0 - a.x()) / (b.x() - a.x()) * (b - a);
+      for (const Vector3d& crossing : sidestep::fixtures::plane_crossings(route, 6.0)) {
         EXPECT_NEAR(crossing.y(), 2.0, 0.4) << "step " << k;
         EXPECT_NEAR(crossing.z(), 0.4, 0.4) << "step " << k;
       }

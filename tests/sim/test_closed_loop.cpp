@@ -10,6 +10,7 @@
 #include <limits>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "../support/sphere_fields.hpp"
 #include "sidestep/guidance/route_planner.hpp"
@@ -370,17 +371,12 @@ TEST(ClosedLoop, TheShippedWallNeedsTheMissionPlansBudget) {
                                                 0.0, mission_search_work(s));
   ASSERT_EQ(planner.stats().status, RouteStatus::Planned);
   EXPECT_LE(planner.stats().search_work, mission_search_work(s));
-  int crossings = 0;
-  for (int i = 0; i + 1 < route.size; ++i) {
-    const Eigen::Vector3d& a = route.points[i];
-    const Eigen::Vector3d& b = route.points[i + 1];
-    if ((a.x() - 15.0) * (b.x() - 15.0) > 0.0 || a.x() == b.x()) continue;
-    const Eigen::Vector3d crossing = a + (15.0 - a.x()) / (b.x() - a.x()) * (b - a);
+  const std::vector<Eigen::Vector3d> crossings = fixtures::plane_crossings(route, 15.0);
+  EXPECT_EQ(crossings.size(), 1u);
+  for (const Eigen::Vector3d& crossing : crossings) {
     EXPECT_NEAR(crossing.y(), 4.4, 0.4);
     EXPECT_NEAR(crossing.z(), 0.4, 0.4);
-    ++crossings;
   }
-  EXPECT_EQ(crossings, 1);
 }
 
 TEST(ClosedLoop, NonlinearFreeReachesItsTargetAndStaysThere) {

@@ -9,6 +9,7 @@
 #include <random>
 #include <vector>
 
+#include "sidestep/guidance/route_planner.hpp"
 #include "sidestep/model/sphere.hpp"
 
 namespace sidestep::fixtures {
@@ -79,6 +80,19 @@ inline std::vector<Sphere> wall_with_hole() {
     }
   }
   return spheres;
+}
+
+/// Where the route's segments cross the plane at this x (a wall's), in route order; a segment
+/// lying in the plane does not count.
+inline std::vector<Eigen::Vector3d> plane_crossings(const Route& route, double x) {
+  std::vector<Eigen::Vector3d> crossings;
+  for (int i = 0; i + 1 < route.size; ++i) {
+    const Eigen::Vector3d& a = route.points[i];
+    const Eigen::Vector3d& b = route.points[i + 1];
+    if ((a.x() - x) * (b.x() - x) > 0.0 || a.x() == b.x()) continue;
+    crossings.push_back(a + (x - a.x()) / (b.x() - a.x()) * (b - a));
+  }
+  return crossings;
 }
 
 }  // namespace sidestep::fixtures
