@@ -509,7 +509,14 @@ const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vecto
     route_.points[0] = start;
     route_.points[1] = target;
     route_.length = (target - start).norm();
+    reference_end_ = route_.length;
     stats_.status = status;
+  };
+  // No route: the straight segment, whose reference holds short of the spheres on it.
+  const auto no_path = [&] {
+    straight(RouteStatus::NoPath);
+    reference_end_ = first_entry(start, target, spheres, t);
+    has_route_ = false;
   };
   if (!start.allFinite() || !target.allFinite() || !std::isfinite(t)) {
     straight(RouteStatus::NoPath);
@@ -595,12 +602,41 @@ const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vecto
     route_ = candidate_;
     stats_.status = RouteStatus::Planned;
   } else {
-    straight(RouteStatus::NoPath);
-    has_route_ = false;
+    no_path();
     return route_;
   }
   has_route_ = true;
+  reference_end_ = route_.length;
   return route_;
+}
+
+double RoutePlanner::first_entry(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
+                                 std::span<const Sphere> spheres, double t) const {
+  const Eigen::Vector3d ab = target - start;
+  const double length = ab.norm();
+  if (!(length > 0.0)) return 0.0;
+  const Eigen::Vector3d d = ab / length;
+  const double half = 0.5 * params_.lookahead;
+  const int count = std::min<int>(static_cast<int>(spheres.size()), params_.max_spheres);
+  double entry = length;
+  for (int j = 0; j < count; ++j) {
+    const Sphere& sphere = spheres[j];
+    const Eigen::Vector3d center = sphere.center_at(t + half);
+    const double radius = sphere.radius + params_.inflation + sphere.velocity.norm() * half;
+    if (!center.allFinite() || !std::isfinite(radius)) continue;
+    // |start + s d - center|^2 = radius^2: s^2 + 2 b s + c = 0.
+    const Eigen::Vector3d offset = start - center;
+    const double b = d.dot(offset);
+    const double c = offset.squaredNorm() - radius * radius;
+    if (c <= 0.0) {  // the start is inside: held where it is if the segment goes deeper
+      if (b < 0.0) return 0.0;
+      continue;
+    }
+    const double discriminant = b * b - c;
+    if (b >= 0.0 || discriminant < 0.0) continue;  // moving away, or missing it
+    entry = std::min(entry, -b - std::sqrt(discriminant));
+  }
+  return entry;
 }
 
 // ---- carrot ----
@@ -648,12 +684,13 @@ void RoutePlanner::reference(const Eigen::Vector3d& position, double speed, doub
     std::fill(out.begin(), out.end(), position);
     return;
   }
-  double s = progress(position);
+  const double end = reference_end_;
+  double s = std::min(progress(position), end);
   for (std::size_t k = 0; k < out.size(); ++k) {
     out[k] = point_at(s);
     double v = speed;
-    if (deceleration > 0.0) v = std::min(v, std::sqrt(2.0 * deceleration * std::max(route_.length - s, 0.0)));
-    s += v * sample_time;
+    if (deceleration > 0.0) v = std::min(v, std::sqrt(2.0 * deceleration * std::max(end - s, 0.0)));
+    s = std::min(s + v * sample_time, end);
   }
 }
 

@@ -342,20 +342,76 @@ TEST(RoutePlanner, FindsARouteWhenPushedInsideTheMargin) {
   EXPECT_GE(route_clearance(route, spheres, shrunk - 1e-5, 0.0), -1e-9);
 }
 
-TEST(RoutePlanner, NoPathWhenTheTargetIsEnclosed) {
-  const Vector3d s(0, 0, 0), g(10, 0, 0);
-  // Six spheres boxing the target in (touching once inflated).
+// Six spheres of radius 1.2 boxing `target` in at 1.5 m along each axis (touching once
+// inflated by 0.3 m).
+std::vector<Sphere> boxed_in(const Vector3d& target) {
   std::vector<Sphere> spheres;
   for (int axis = 0; axis < 3; ++axis)
     for (double sign : {-1.0, 1.0}) {
-      Vector3d c = g;
+      Vector3d c = target;
       c[axis] += sign * 1.5;
       spheres.push_back(Sphere{c, Vector3d::Zero(), 1.2});
     }
+  return spheres;
+}
+
+TEST(RoutePlanner, NoPathWhenTheTargetIsEnclosed) {
+  const Vector3d s(0, 0, 0), g(10, 0, 0);
+  const std::vector<Sphere> spheres = boxed_in(g);
   RoutePlanner planner(RoutePlannerParams{.inflation = 0.3, .max_spheres = 8});
   const Route& route = planner.plan(s, g, spheres, 0.0);
   EXPECT_EQ(planner.stats().status, RouteStatus::NoPath);
   EXPECT_EQ(route.size, 2);
+}
+
+// Without a route the carrot stops where the straight segment first enters an inflated sphere
+// (the analytic entry of the line into the one on it, here the box's near face), and every
+// reference is outside every inflated sphere; before, it ran on into the box at the guidance
+// speed. A start inside an inflated sphere, with the segment going deeper, holds the carrot at
+// the start; a route's carrot still ends at the target.
+TEST(RoutePlanner, WithoutARouteTheCarrotHoldsShortOfTheSpheres) {
+  const Vector3d start(0, 0.3, 0), target(10, 0, 0);
+  const std::vector<Sphere> box = boxed_in(target);
+  const RoutePlannerParams params{.inflation = 0.3, .max_spheres = 8};
+  RoutePlanner planner(params);
+  const Route& route = planner.plan(start, target, box, 0.0);
+  ASSERT_EQ(planner.stats().status, RouteStatus::NoPath);
+  ASSERT_EQ(route.size, 2);
+  EXPECT_EQ(route.points[1], target);  // the route is still the straight segment
+  // The line start + s d meets the ball (8.5, 0, 0), radius 1.5, at the smaller root.
+  const Vector3d d = (target - start).normalized();
+  const Vector3d offset = start - Vector3d(8.5, 0, 0);
+  const double b = d.dot(offset);
+  const double entry = -b - std::sqrt(b * b - (offset.squaredNorm() - 1.5 * 1.5));
+  EXPECT_NEAR(planner.reference_end(), entry, 1e-12);
+  EXPECT_LT(planner.reference_end(), route.length - 2.0);
+
+  std::vector<Vector3d> carrot(41);
+  planner.reference(start, 3.0, 0.1, carrot, 2.0);
+  const Vector3d stop = start + entry * d;
+  EXPECT_LT((carrot.back() - stop).norm(), 1e-9);
+  for (const Vector3d& point : carrot) {
+    EXPECT_LE((point - start).norm(), entry + 1e-9);
+    for (const Sphere& sphere : box) EXPECT_GE((point - sphere.center).norm(), sphere.radius + 0.3 - 1e-9);
+  }
+  // From past the stop (pushed along the line), the carrot is brought back to it.
+  planner.reference(stop + 0.1 * d, 3.0, 0.1, carrot, 2.0);
+  for (const Vector3d& point : carrot) EXPECT_LT((point - stop).norm(), 1e-9);
+
+  // Inside the near sphere's inflation, heading in: held at the start.
+  const Vector3d inside(8.5 - 1.2 - 0.1, 0.0, 0.0);
+  planner.plan(inside, target, box, 0.0);
+  ASSERT_EQ(planner.stats().status, RouteStatus::NoPath);
+  EXPECT_EQ(planner.reference_end(), 0.0);
+  planner.reference(inside, 3.0, 0.1, carrot, 2.0);
+  for (const Vector3d& point : carrot) EXPECT_EQ(point, inside);
+
+  // A route's carrot ends at the target.
+  RoutePlanner open(params);
+  const std::vector<Sphere> one = {box[0]};
+  const Route& around = open.plan(start, target, one, 0.0);
+  ASSERT_EQ(open.stats().status, RouteStatus::Planned);
+  EXPECT_EQ(open.reference_end(), around.length);
 }
 
 // A target enclosed by a shell of 64 touching spheres: the lazy search re-tested the blocked
@@ -379,13 +435,7 @@ TEST(RoutePlanner, ASearchStopsAtItsWorkBudgetWithoutARoute) {
   EXPECT_EQ(route.points[1], target);
 
   // A truly enclosed target the search proves quickly is NoPath within the budget.
-  std::vector<Sphere> box;
-  for (int axis = 0; axis < 3; ++axis)
-    for (double sign : {-1.0, 1.0}) {
-      Vector3d c = Vector3d(10, 0, 0);
-      c[axis] += sign * 1.5;
-      box.push_back(Sphere{c, Vector3d::Zero(), 1.2});
-    }
+  const std::vector<Sphere> box = boxed_in(Vector3d(10, 0, 0));
   RoutePlanner boxed(RoutePlannerParams{.inflation = 0.3, .max_spheres = 8});
   boxed.plan(Vector3d::Zero(), Vector3d(10, 0, 0), box, 0.0);
   EXPECT_EQ(boxed.stats().status, RouteStatus::NoPath);

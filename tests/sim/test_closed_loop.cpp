@@ -355,6 +355,45 @@ TEST(ClosedLoop, AWallWithAHoleIsFlownThroughOnTheMissionPlansRoute) {
   EXPECT_LT(run.summary.path_length, 1.05 * *run.summary.shortest_path_length);
 }
 
+// A target boxed in by six spheres (radius 1.2 m, 1.5 m off it along each axis, so their
+// keep-out shells close every way in): the planner finds no route, and the carrot stops where
+// the straight line enters the first sphere inflated as the planner inflates it. The drone
+// comes to a stop in front of the box, without a fallback and well outside the keep-out
+// shells. Before, the carrot ran on into the box at the guidance speed, the NMPC was pulled
+// into the shells, and its solves failed.
+TEST(ClosedLoop, AnEnclosedTargetIsApproachedAndTheDroneStopsInFrontOfIt) {
+  Scenario s = load("nonlinear-free");
+  s.duration = 8.0;
+  s.start_position = Eigen::Vector3d(-10, 0.3, 0.2);
+  s.start_velocity = Eigen::Vector3d::Zero();
+  s.start_attitude = Eigen::Vector2d::Zero();
+  s.target_position = Eigen::Vector3d::Zero();
+  s.safety_margin = 0.1;
+  s.controller.horizon = 20;
+  s.guidance.type = GuidanceKind::Route;
+  for (int axis = 0; axis < 3; ++axis)
+    for (double sign : {-1.0, 1.0}) {
+      Eigen::Vector3d c = Eigen::Vector3d::Zero();
+      c[axis] = sign * 1.5;
+      s.obstacles.push_back(Sphere{c, Eigen::Vector3d::Zero(), 1.2});
+    }
+  RoutePlanner planner(route_planner_params(s));
+  planner.plan_with_budget(s.start_position, s.target_position, s.obstacles, 0.0, mission_search_work(s));
+  ASSERT_EQ(planner.stats().status, RouteStatus::NoPath);
+
+  const RunResult run = simulate(s);
+  EXPECT_FALSE(run.summary.reached);
+  EXPECT_FALSE(run.summary.collision);
+  EXPECT_EQ(run.summary.fallback_shifted_plan + run.summary.fallback_braking, 0);
+  ASSERT_TRUE(run.summary.min_clearance.has_value());
+  EXPECT_GT(*run.summary.min_clearance, s.safety_margin + 0.2);
+  // Stopped, in front of the near sphere (-1.5, 0, 0), outside its inflation by the planner.
+  const StepRecord& last = run.log.steps.back();
+  EXPECT_LT(last.velocity.norm(), 0.1);
+  EXPECT_LT(last.position.x(), -2.7);
+  EXPECT_GT(last.position.x(), -4.0);
+}
+
 // The shipped wall (scenarios/wall-with-hole.yaml, 221 spheres) is the case the mission plan
 // is for at the default budget: planned as the simulator plans, a step's search runs out and
 // the mission plan's finds the way through the hole (where its route crosses the wall's

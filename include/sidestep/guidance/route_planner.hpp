@@ -109,7 +109,7 @@ enum class RouteStatus {
   Kept,     ///< the previous route, repaired and re-tightened (hysteresis)
   /// No route: the target cannot be reached (enclosed), or the search ran out of work before
   /// it found one (stats().search_exhausted) and there is no kept route that is still free.
-  /// The route is the straight segment.
+  /// The route is the straight segment; its reference holds short of the first inflated sphere on it (reference_end()).
   NoPath
 };
 
@@ -173,14 +173,22 @@ class RoutePlanner {
   /// Point of the route at arc length s (m), clamped to [0, length].
   Eigen::Vector3d point_at(double s) const;
 
+  /// Arc length (m) where reference() stops: the route's length, except on NoPath, where the
+  /// straight segment runs into the spheres: there it is where the segment first enters one
+  /// of them, inflated and swept as the search sees them (0 when the start is inside one and
+  /// the segment goes deeper). A route-less drone is then brought to a stop in front of the
+  /// spheres, instead of being pulled into their keep-out shells, which a short horizon at
+  /// speed cannot always respect.
+  double reference_end() const { return reference_end_; }
+
   /// Carrot sampler: out[k] = point_at(s_k), for the NMPC's stage references k = 0..N
-  /// (out.size() = N + 1), with s_0 = progress(position) and
-  ///   s_{k+1} = s_k + sample_time * min(speed, sqrt(2 * deceleration * (length - s_k))):
+  /// (out.size() = N + 1), with s_0 = min(progress(position), end), end = reference_end(), and
+  ///   s_{k+1} = s_k + sample_time * min(speed, sqrt(2 * deceleration * (end - s_k))):
   /// the carrot moves at `speed` and, with deceleration > 0 (m/s^2), slows down on its approach
   /// as a body braking at that rate would, so that a short horizon that cannot see the stop
   /// is not handed a reference it can only overshoot. deceleration = 0: constant speed up to
-  /// the target. Points past the target are the target. Before any plan, every point is
-  /// `position`. Allocation-free.
+  /// reference_end() (the target, unless NoPath). Points past it are the point there. Before
+  /// any plan, every point is `position`. Allocation-free.
   void reference(const Eigen::Vector3d& position, double speed, double sample_time,
                  std::span<Eigen::Vector3d> out, double deceleration = 0.0) const;
 
@@ -206,6 +214,11 @@ class RoutePlanner {
   bool smoothing_free(const Eigen::Vector3d& a, const Eigen::Vector3d& b, double slack = 0.0) {
     return smoothing_blocker(a, b, slack) == -1;
   }
+  // Where the segment [start, target] first enters one of the first max_spheres spheres,
+  // inflated and swept over the lookahead as the balls are but not shrunk off the start and the
+  // target (see reference_end()); the segment's length when it enters none.
+  double first_entry(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
+                     std::span<const Sphere> spheres, double t) const;
   // The slack of the kept route's own segments (RoutePlannerParams::keep_slack).
   double keep_slack() const { return std::min(params_.keep_slack, params_.inflation); }
   // The point of the route nearest `position`: its segment, the arc length there, the point.
@@ -275,6 +288,7 @@ class RoutePlanner {
   Route candidate_;
   Route kept_;
   bool has_route_ = false;
+  double reference_end_ = 0.0;  // see reference_end()
   Eigen::Vector3d last_target_{Eigen::Vector3d::Zero()};
   RoutePlannerStats stats_;
 };
