@@ -55,6 +55,8 @@ RoutePlanner::RoutePlanner(const RoutePlannerParams& params) : params_(params) {
     throw std::invalid_argument("RoutePlanner: smoothing_sweeps must be >= 0");
   if (params.max_search_work < 1)
     throw std::invalid_argument("RoutePlanner: max_search_work must be >= 1");
+  if (params.no_path_retry < 0 || params.no_path_retry > kMaxNoPathRetry)
+    throw std::invalid_argument("RoutePlanner: no_path_retry must be in [0, " + std::to_string(kMaxNoPathRetry) + "]");
 
   // Fibonacci lattice on the unit sphere.
   const int samples = params.samples_per_sphere;
@@ -496,6 +498,7 @@ const Route& RoutePlanner::plan_with_budget(const Eigen::Vector3d& start,
                                             long long max_search_work) {
   const long long per_step = params_.max_search_work;
   params_.max_search_work = std::max(1LL, max_search_work);
+  no_path_wait_ = 0;  // it always searches
   plan(start, target, spheres, t);
   params_.max_search_work = per_step;
   return route_;
@@ -538,12 +541,22 @@ const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vecto
     balls_[num_balls_++] = ball;
   }
 
-  if (has_route_ && (target - last_target_).norm() > params_.target_tolerance) has_route_ = false;
+  if ((target - last_target_).norm() > params_.target_tolerance) {
+    has_route_ = false;
+    no_path_wait_ = 0;
+  }
   last_target_ = target;
 
   if (segment_free(start, target)) {
     straight(RouteStatus::Direct);
     has_route_ = true;
+    no_path_wait_ = 0;
+    return route_;
+  }
+  if (no_path_wait_ > 0) {  // a recent search found no route: not again yet
+    --no_path_wait_;
+    stats_.search_skipped = true;
+    no_path();
     return route_;
   }
 
@@ -603,6 +616,7 @@ const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vecto
     stats_.status = RouteStatus::Planned;
   } else {
     no_path();
+    no_path_wait_ = params_.no_path_retry;
     return route_;
   }
   has_route_ = true;

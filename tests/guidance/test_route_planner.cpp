@@ -414,6 +414,53 @@ TEST(RoutePlanner, WithoutARouteTheCarrotHoldsShortOfTheSpheres) {
   EXPECT_EQ(open.reference_end(), around.length);
 }
 
+// A search that finds no route spends its whole budget. After it, the next no_path_retry plans
+// test only the straight segment and give NoPath at once (a small part of the work), the one
+// after searches again; a moved target or reset() ends the wait; no_path_retry = 0 searches at
+// every plan. A straight segment that comes free during the wait is still taken (Direct).
+TEST(RoutePlanner, AfterANoPathTheNextPlansWaitBeforeSearchingAgain) {
+  const int n = 64;
+  const std::vector<Sphere> shell = sidestep::fixtures::enclosing_shell(n);
+  const Vector3d start(20, 0, 0), target = Vector3d::Zero();
+  const RoutePlannerParams params{.max_spheres = n, .max_search_work = 2'000'000, .no_path_retry = 4};
+  RoutePlanner planner(params);
+  const auto plan_from = [&](const Vector3d& from, const Vector3d& to) {
+    planner.plan(from, to, shell, 0.0);
+    return planner.stats();
+  };
+  RoutePlannerStats first = plan_from(start, target);
+  ASSERT_EQ(first.status, RouteStatus::NoPath);
+  ASSERT_TRUE(first.search_exhausted);
+  EXPECT_FALSE(first.search_skipped);
+  for (int k = 0; k < params.no_path_retry; ++k) {
+    const RoutePlannerStats waiting = plan_from(start + Vector3d(0, 0.01 * k, 0), target);
+    EXPECT_EQ(waiting.status, RouteStatus::NoPath) << "plan " << k;
+    EXPECT_TRUE(waiting.search_skipped) << "plan " << k;
+    EXPECT_LT(waiting.search_work + waiting.smoothing_work, params.max_search_work / 100) << "plan " << k;
+  }
+  const RoutePlannerStats again = plan_from(start, target);
+  EXPECT_FALSE(again.search_skipped);
+  EXPECT_TRUE(again.search_exhausted);
+
+  const RoutePlannerStats moved = plan_from(start, Vector3d(0.5, 0, 0));  // the target moved
+  EXPECT_FALSE(moved.search_skipped);
+  EXPECT_TRUE(moved.search_exhausted);
+  planner.reset();
+  EXPECT_FALSE(plan_from(start, Vector3d(0.5, 0, 0)).search_skipped);
+  // Waiting, from a start inside the shell, whose segment to the target is free: Direct, which
+  // ends the wait.
+  EXPECT_EQ(plan_from(Vector3d(1, 0, 0), Vector3d(0.5, 0, 0)).status, RouteStatus::Direct);
+  EXPECT_FALSE(plan_from(start, Vector3d(0.5, 0, 0)).search_skipped);
+
+  RoutePlannerParams every = params;
+  every.no_path_retry = 0;
+  RoutePlanner eager(every);
+  for (int k = 0; k < 3; ++k) {
+    eager.plan(start, target, shell, 0.0);
+    EXPECT_TRUE(eager.stats().search_exhausted) << "plan " << k;
+  }
+}
+
 // A target enclosed by a shell of 64 touching spheres: the lazy search re-tested the blocked
 // edges of every node against every closed one (1.96 million segment tests, 0.6 s in Release,
 // at every step of a flight). It now stops at its work budget, without a route.
@@ -582,6 +629,8 @@ TEST(RoutePlanner, RejectsBadParameters) {
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.lookahead = NAN}), std::invalid_argument);
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.keep_slack = -0.1}), std::invalid_argument);
   EXPECT_THROW(RoutePlanner(RoutePlannerParams{.keep_slack = NAN}), std::invalid_argument);
+  EXPECT_THROW(RoutePlanner(RoutePlannerParams{.no_path_retry = -1}), std::invalid_argument);
+  EXPECT_THROW(RoutePlanner(RoutePlannerParams{.no_path_retry = kMaxNoPathRetry + 1}), std::invalid_argument);
 }
 
 // A wall of 117 spheres whose one hole is off the line (fixtures::wall_with_hole): a control

@@ -394,6 +394,34 @@ TEST(ClosedLoop, AnEnclosedTargetIsApproachedAndTheDroneStopsInFrontOfIt) {
   EXPECT_GT(last.position.x(), -4.0);
 }
 
+// The shipped enclosure (scenarios/enclosed-target.yaml, 64 spheres about the target) as the
+// simulator plans it: a step's search spends its budget without a route; the carrot stops on
+// the straight line outside every inflated sphere, short of the shell; the next plan waits
+// (no search) and so costs a small part of it. Flying it takes seconds; the box of six spheres
+// above is the flown case.
+TEST(ClosedLoop, TheShippedEnclosureHasNoRouteAndItsCarrotStopsOutsideIt) {
+  const Scenario s = load("enclosed-target");
+  ASSERT_EQ(s.guidance.type, GuidanceKind::Route);
+  const RoutePlannerParams params = route_planner_params(s);
+  RoutePlanner planner(params);
+  planner.plan(s.start_position, s.target_position, s.obstacles, 0.0);
+  ASSERT_EQ(planner.stats().status, RouteStatus::NoPath);
+  EXPECT_TRUE(planner.stats().search_exhausted);
+  const double to_shell = (s.start_position - s.target_position).norm() - 5.0;
+  EXPECT_GT(planner.reference_end(), 0.0);
+  EXPECT_LT(planner.reference_end(), to_shell);
+  std::vector<Eigen::Vector3d> carrot(static_cast<std::size_t>(s.controller.horizon + 1));
+  planner.reference(s.start_position, s.guidance.speed, s.dt, carrot, s.guidance.deceleration);
+  for (const Eigen::Vector3d& point : carrot)
+    for (const Sphere& sphere : s.obstacles)
+      EXPECT_GE((point - sphere.center).norm(), sphere.radius + params.inflation - 1e-9);
+  const long long searched = planner.stats().search_work;
+  planner.plan(s.start_position + Eigen::Vector3d(-0.01, 0, 0), s.target_position, s.obstacles, s.dt);
+  EXPECT_EQ(planner.stats().status, RouteStatus::NoPath);
+  EXPECT_TRUE(planner.stats().search_skipped);
+  EXPECT_LT(planner.stats().search_work + planner.stats().smoothing_work, searched / 100);
+}
+
 // The shipped wall (scenarios/wall-with-hole.yaml, 221 spheres) is the case the mission plan
 // is for at the default budget: planned as the simulator plans, a step's search runs out and
 // the mission plan's finds the way through the hole (where its route crosses the wall's

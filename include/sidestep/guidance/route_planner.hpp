@@ -71,6 +71,8 @@ namespace sidestep {
 /// Upper bounds of RoutePlannerParams::max_spheres and samples_per_sphere.
 inline constexpr int kMaxRouteSpheres = 10000;
 inline constexpr int kMaxRouteSamples = 1000;
+/// Upper bound of RoutePlannerParams::no_path_retry.
+inline constexpr int kMaxNoPathRetry = 1000000;
 
 struct RoutePlannerParams {
   /// Added to every radius (m), >= 0. Use at least the NMPC's safety radius r_s plus a buffer,
@@ -101,6 +103,15 @@ struct RoutePlannerParams {
   /// budgeted and tested only the near spheres, a plan past one sphere in a field of 10000
   /// took 0.18 s, nearly all of it smoothing (now 18 ms).
   long long max_search_work = 10'000'000;
+  /// Plans after a NoPath that do not search again, in [0, kMaxNoPathRetry]: each tests the
+  /// straight segment only (Direct, else NoPath at once, stats().search_skipped). A moved
+  /// target, reset() and plan_with_budget() end the wait. A search that finds no route spends
+  /// its whole budget, and in a field with none (an enclosed target) it did so at every step:
+  /// in scenarios/enclosed-target.yaml a median step of 28.1 ms, 0.26 ms with the wait.
+  /// Searching again every 10th plan (2 Hz in a 20 Hz loop) is a global planner's rate over
+  /// an MPC.
+  /// 0: search at every plan.
+  int no_path_retry = 10;
 };
 
 enum class RouteStatus {
@@ -108,8 +119,9 @@ enum class RouteStatus {
   Planned,  ///< a new route from the graph search
   Kept,     ///< the previous route, repaired and re-tightened (hysteresis)
   /// No route: the target cannot be reached (enclosed), or the search ran out of work before
-  /// it found one (stats().search_exhausted) and there is no kept route that is still free.
-  /// The route is the straight segment; its reference holds short of the first inflated sphere on it (reference_end()).
+  /// it found one (stats().search_exhausted) and there is no kept route that is still free,
+  /// or a recent NoPath's wait (RoutePlannerParams::no_path_retry). The route is the straight
+  /// segment; its reference holds short of the first inflated sphere on it (reference_end()).
   NoPath
 };
 
@@ -134,6 +146,7 @@ struct RoutePlannerStats {
   bool search_exhausted = false; ///< the search stopped at max_search_work
   long long smoothing_work = 0;  ///< work the smoothing and the kept route's repair spent
   bool smoothing_cut = false;    ///< they stopped at their share (see max_search_work)
+  bool search_skipped = false;   ///< NoPath without a search: a recent NoPath's wait (no_path_retry)
 };
 
 /// Distance (m) from point c to the segment [a, b].
@@ -160,8 +173,11 @@ class RoutePlanner {
   const Route& plan_with_budget(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
                                 std::span<const Sphere> spheres, double t, long long max_search_work);
 
-  /// Forgets the previous route (no hysteresis on the next plan).
-  void reset() { has_route_ = false; }
+  /// Forgets the previous route (no hysteresis on the next plan) and a NoPath's wait.
+  void reset() {
+    has_route_ = false;
+    no_path_wait_ = 0;
+  }
 
   const Route& route() const { return route_; }
   const RoutePlannerStats& stats() const { return stats_; }
@@ -289,6 +305,7 @@ class RoutePlanner {
   Route kept_;
   bool has_route_ = false;
   double reference_end_ = 0.0;  // see reference_end()
+  int no_path_wait_ = 0;        // plans left that do not search (no_path_retry)
   Eigen::Vector3d last_target_{Eigen::Vector3d::Zero()};
   RoutePlannerStats stats_;
 };
