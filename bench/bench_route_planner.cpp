@@ -5,8 +5,9 @@
 // fill the field's box: there the search runs out of its work budget (status 3, NoPath), the
 // price of a bound on each step's planning time. Then large fields whose route passes one
 // sphere (1000 and 10000 spheres: the smoothing tests only the spheres near the route), a
-// target no route reaches, and the shipped wall with one hole, whose route only the mission
-// plan's larger budget finds.
+// target no route reaches (one plan, and a flight's stream of plans, which search again only
+// after a wait), and the shipped wall with one hole, whose route only the mission plan's
+// larger budget finds.
 
 #include <benchmark/benchmark.h>
 
@@ -69,6 +70,22 @@ void BM_RoutePlannerEnclosedTarget(benchmark::State& state) {
   state.counters["exhausted"] = planner.stats().search_exhausted;
 }
 
+// The same enclosure as a flight's steps see it: plan after plan from the same start, without
+// a reset. After a search that finds no route, the next no_path_retry (10) plans wait and
+// test only the straight segment, so one plan in 11 searches; the time is per plan.
+void BM_RoutePlannerEnclosedTargetSteps(benchmark::State& state) {
+  const int n = 64;
+  const std::vector<Sphere> shell = enclosing_shell(n);
+  RoutePlanner planner(RoutePlannerParams{.max_spheres = n});
+  long long plans = 0, searches = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(planner.plan(Vector3d(20, 0, 0), Vector3d::Zero(), shell, 0.0).length);
+    ++plans;
+    if (!planner.stats().search_skipped) ++searches;
+  }
+  state.counters["searched_fraction"] = plans > 0 ? static_cast<double>(searches) / static_cast<double>(plans) : 0.0;
+}
+
 void BM_RoutePlannerReplan(benchmark::State& state) {
   const auto spheres = dense_field(static_cast<int>(state.range(0)));
   RoutePlanner planner(RoutePlannerParams{.inflation = 0.7, .max_spheres = 64});
@@ -126,6 +143,7 @@ BENCHMARK(BM_RoutePlannerFreshPlan)->Arg(1)->Arg(10)->Arg(50)->Arg(150)->Arg(400
 BENCHMARK(BM_RoutePlannerReplan)->Arg(1)->Arg(10)->Arg(50)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_RoutePlannerLargeField)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RoutePlannerEnclosedTarget)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RoutePlannerEnclosedTargetSteps)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RoutePlannerWallMissionPlan)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RoutePlannerWallStepPlan)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RoutePlannerReference)->Unit(benchmark::kMicrosecond);

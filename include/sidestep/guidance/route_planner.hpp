@@ -94,7 +94,7 @@ struct RoutePlannerParams {
   int smoothing_sweeps = 40;      ///< tightening sweeps per subdivision round, >= 0
   /// Work one plan may spend, >= 1: a segment tested against b spheres costs b + 1, a node
   /// checked against them at setup b + 1, an expansion's relaxation of V nodes V (1-3 ns a
-  /// unit on the 2-core CI machine: the default is ~25 ms at most, half of a 0.05 s step;
+  /// unit on the 2-core CI machine: the default is ~28 ms at most, over half of a 0.05 s step;
   /// bench_route_planner's enclosed case). The search spends first; a search that runs out
   /// stops without a route (see RouteStatus::NoPath); unbounded, a target enclosed by 64
   /// spheres took 0.6 s every step. The smoothing and the kept route's repair spend what it
