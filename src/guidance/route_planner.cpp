@@ -217,11 +217,11 @@ int RoutePlanner::heap_pop() {
 
 bool RoutePlanner::search(const Eigen::Vector3d& start, const Eigen::Vector3d& target) {
   const int samples = params_.samples_per_sphere;
-  // The work budget (RoutePlannerParams::max_search_work): false, and nothing charged, when
+  // The work budget (this plan's, budget_): false, and nothing charged, when
   // `units` more would exceed it, so that search_work never reads above the budget.
   const long long segment_cost = num_balls_ + 1;
   const auto spend = [&](long long units) {
-    if (units > params_.max_search_work - stats_.search_work) {
+    if (units > budget_ - stats_.search_work) {
       stats_.search_exhausted = true;
       return false;
     }
@@ -233,7 +233,7 @@ bool RoutePlanner::search(const Eigen::Vector3d& start, const Eigen::Vector3d& t
   // many as fit. Far spheres seldom shape the route, and the edges still test them all (so
   // a field of 1000 spheres still gets a route: setting up all 48002 nodes would spend 4.8
   // times the default budget).
-  const long long setup_share = params_.max_search_work / 4;
+  const long long setup_share = budget_ / 4;
   num_node_balls_ = num_balls_;
   if ((2 + static_cast<long long>(num_balls_) * samples) * segment_cost > setup_share) {
     const long long fit = (setup_share / segment_cost - 2) / samples;
@@ -496,17 +496,19 @@ const Route& RoutePlanner::plan_with_budget(const Eigen::Vector3d& start,
                                             const Eigen::Vector3d& target,
                                             std::span<const Sphere> spheres, double t,
                                             long long max_search_work) {
-  const long long per_step = params_.max_search_work;
-  params_.max_search_work = std::max(1LL, max_search_work);
   no_path_wait_ = 0;  // it always searches
-  plan(start, target, spheres, t);
-  params_.max_search_work = per_step;
-  return route_;
+  return plan_within(start, target, spheres, t, std::max(1LL, max_search_work));
 }
 
 const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
                                 std::span<const Sphere> spheres, double t) {
+  return plan_within(start, target, spheres, t, params_.max_search_work);
+}
+
+const Route& RoutePlanner::plan_within(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
+                                       std::span<const Sphere> spheres, double t, long long budget) {
   stats_ = RoutePlannerStats{};
+  budget_ = budget;
   const auto straight = [&](RouteStatus status) {
     route_.size = 2;
     route_.points[0] = start;
@@ -565,7 +567,7 @@ const Route& RoutePlanner::plan(const Eigen::Vector3d& start, const Eigen::Vecto
   // The smoothing and the repair spend what the search left, and at least a quarter of the
   // budget (the kept route is repaired when the search ran out): a plan spends at most
   // 1.25 max_search_work.
-  smoothing_budget_ = std::max(params_.max_search_work - stats_.search_work, params_.max_search_work / 4);
+  smoothing_budget_ = std::max(budget_ - stats_.search_work, budget_ / 4);
 
   // The previous route, repaired: the current start, then the farthest previous waypoint it
   // sees (or, seeing none, the route's nearest point: rejoin_route); every later segment must

@@ -244,6 +244,9 @@ class RoutePlanner {
     Eigen::Vector3d point = Eigen::Vector3d::Zero();
   };
   RoutePoint nearest_on_route(const Eigen::Vector3d& position) const;
+  // plan() with `budget` in place of max_search_work (the search's, and the smoothing's share).
+  const Route& plan_within(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
+                           std::span<const Sphere> spheres, double t, long long budget);
   bool afford(long long units);
   // The near box (the polyline's bounding box, grown by a quarter of its diagonal) and the
   // balls within 1.5 radii of it, in index order.
@@ -279,6 +282,7 @@ class RoutePlanner {
   int num_node_balls_ = 0;
   std::vector<int> near_balls_;                 // max_spheres: the smoothing's near balls
   int num_near_ = 0;
+  long long budget_ = 0;                        // this plan's max_search_work
   long long smoothing_budget_ = 0;              // work the smoothing and the repair may spend
   Eigen::Vector3d near_lo_{Eigen::Vector3d::Zero()};  // the near box; empty (lo > hi) when unset
   Eigen::Vector3d near_hi_{-Eigen::Vector3d::Ones()};
