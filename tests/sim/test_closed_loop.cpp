@@ -360,7 +360,10 @@ TEST(ClosedLoop, AWallWithAHoleIsFlownThroughOnTheMissionPlansRoute) {
 // the straight line enters the first sphere inflated as the planner inflates it. The drone
 // comes to a stop in front of the box, without a fallback and well outside the keep-out
 // shells. Before, the carrot ran on into the box at the guidance speed, the NMPC was pulled
-// into the shells, and its solves failed.
+// into the shells, and its solves failed. The same with the spheres known only within 3 m
+// (sensed and tracked, so that the box appears a sphere at a time): the drone stops beside
+// the box, clear of it (0.25 m; with the old carrot 0.15 m, 15 fallbacks, and still moving at
+// 0.37 m/s into a corner of the box at the end).
 TEST(ClosedLoop, AnEnclosedTargetIsApproachedAndTheDroneStopsInFrontOfIt) {
   Scenario s = load("nonlinear-free");
   s.duration = 8.0;
@@ -392,6 +395,16 @@ TEST(ClosedLoop, AnEnclosedTargetIsApproachedAndTheDroneStopsInFrontOfIt) {
   EXPECT_LT(last.velocity.norm(), 0.1);
   EXPECT_LT(last.position.x(), -2.7);
   EXPECT_GT(last.position.x(), -4.0);
+
+  s.sensing = SensingConfig{.range = 3.0, .sigma = 0.05};
+  const RunResult sensed = simulate(s);
+  const StepRecord& end = sensed.log.steps.back();
+  EXPECT_FALSE(sensed.summary.collision);
+  EXPECT_EQ(sensed.summary.fallback_shifted_plan + sensed.summary.fallback_braking, 0);
+  ASSERT_TRUE(sensed.summary.min_clearance.has_value());
+  EXPECT_GT(*sensed.summary.min_clearance, s.safety_margin + 0.1);
+  EXPECT_EQ(end.known_obstacles, 6);
+  EXPECT_LT(end.velocity.norm(), 0.1);
 }
 
 // The shipped enclosure (scenarios/enclosed-target.yaml, 64 spheres about the target) as the
