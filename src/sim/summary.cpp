@@ -42,6 +42,7 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
     out.warnings.push_back(warning.key_path + ": " + warning.message);
   }
   out.scenario_warnings = out.warnings.size();
+  bool no_route = false;
   {
     RoutePlannerParams params;
     params.inflation = s.safety_margin;
@@ -54,6 +55,7 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
     const Route& route = planner.plan(s.start_position, s.target_position, s.obstacles, 0.0);
     // NoPath's route is the straight segment through the spheres: no length to report.
     if (planner.stats().status != RouteStatus::NoPath) out.shortest_path_length = route.length;
+    no_route = planner.stats().status == RouteStatus::NoPath;
   }
   if (log.steps.empty()) return out;
   // A run whose numbers stopped being numbers says so: the figures below then mean little.
@@ -99,6 +101,15 @@ RunSummary summarize(const Scenario& s, const RunLog& log) {
   }
   out.final_position_error = (log.steps.back().position - s.target_position).norm();
   out.reached = out.time_to_target.has_value() && out.final_position_error <= s.target_tolerance;
+  if (no_route && !out.reached) {  // why the target was not reached
+    char text[320];
+    std::snprintf(text, sizeof(text),
+                  "guidance: no route reaches the target around the spheres as they stand at t = 0 "
+                  "(inflated by the safety margin, searched with %lld work units): the target is "
+                  "enclosed, or the field needs a larger guidance.max_search_work",
+                  mission_search_work(s));
+    out.warnings.push_back(text);
+  }
 
   for (std::size_t k = 0; k < reach_index; ++k) {
     out.path_length += (log.steps[k + 1].position - log.steps[k].position).norm();

@@ -178,22 +178,40 @@ TEST(Summary, TheShortestPathOfADenseFieldIsSearchedBeyondAStepsBudget) {
 // A target inside a shell of 64 touching spheres: the planner proves there is no route
 // (NoPath, within the summary's budget: work 2.1e8 of 4e8). The summary has no shortest path,
 // and summary.json and the table say none (null, "-"); before, it gave the straight line
-// through the shell, 12 m, as the shortest path.
+// through the shell, 12 m, as the shortest path. A flight that did not arrive gets a warning
+// that says why.
 TEST(Summary, AnEnclosedTargetHasNoShortestPath) {
   Scenario scenario = straight_line_scenario();
   scenario.start_position = Eigen::Vector3d(12, 0, 0);
   scenario.target_position = Eigen::Vector3d::Zero();
   scenario.safety_margin = 0.5;
   scenario.obstacles = sidestep::fixtures::enclosing_shell();  // tests/support/sphere_fields.hpp
-  const RunSummary s = summarize(scenario, RunLog{});
+  // A flight that stopped 5 m off, outside the shell: a warning says why it did not arrive.
+  RunLog log;
+  const int n = static_cast<int>(scenario.obstacles.size());
+  log.obstacle_centers.setZero(5, 3 * n);
+  for (int k = 0; k < 5; ++k) {
+    StepRecord row;
+    row.t = k;
+    row.position = Eigen::Vector3d(12.0 - 1.2 * k, 0, 0);
+    log.steps.push_back(row);
+    for (int j = 0; j < n; ++j) log.obstacle_centers.row(k).segment<3>(3 * j) = scenario.obstacles[j].center.transpose();
+  }
+  const RunSummary s = summarize(scenario, log);
   EXPECT_FALSE(s.shortest_path_length.has_value()) << *s.shortest_path_length;
+  EXPECT_FALSE(s.reached);
+  ASSERT_EQ(s.warnings.size(), 1u);
+  EXPECT_EQ(s.warnings[0].rfind("guidance: no route reaches the target around the spheres as they stand at t = 0", 0), 0u)
+      << s.warnings[0];
   const nlohmann::json json = nlohmann::json::parse(summary_json(s));
   ASSERT_TRUE(json.contains("shortest_path_length"));
   EXPECT_TRUE(json["shortest_path_length"].is_null());
 
   scenario.obstacles.resize(40);  // a shell with holes: a route through one
-  const RunSummary open = summarize(scenario, RunLog{});
+  log.obstacle_centers.conservativeResize(Eigen::NoChange, 3 * 40);
+  const RunSummary open = summarize(scenario, log);
   ASSERT_TRUE(open.shortest_path_length);
+  EXPECT_TRUE(open.warnings.empty()) << open.warnings[0];  // not reached, but a route exists
   EXPECT_GE(*open.shortest_path_length, 12.0);
   EXPECT_DOUBLE_EQ(nlohmann::json::parse(summary_json(open))["shortest_path_length"].get<double>(),
                    *open.shortest_path_length);
