@@ -374,6 +374,9 @@ TEST(ClosedLoop, AnEnclosedTargetIsApproachedAndTheDroneStopsInFrontOfIt) {
   s.safety_margin = 0.1;
   s.controller.horizon = 20;
   s.guidance.type = GuidanceKind::Route;
+  // Without a clock in the loop: the sanitizers' slow build hit the time limit in three solves
+  // of the sensed flight, which then took the fallback.
+  s.controller.solver.time_limit = std::numeric_limits<double>::infinity();
   for (int axis = 0; axis < 3; ++axis)
     for (double sign : {-1.0, 1.0}) {
       Eigen::Vector3d c = Eigen::Vector3d::Zero();
