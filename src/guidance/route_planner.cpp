@@ -532,10 +532,8 @@ const Route& RoutePlanner::plan_within(const Eigen::Vector3d& start, const Eigen
   // Planning balls: the sweep over [t, t + lookahead], shrunk off the start and the target.
   num_balls_ = 0;
   const int count = std::min<int>(static_cast<int>(spheres.size()), params_.max_spheres);
-  const double half = 0.5 * params_.lookahead;
   for (int j = 0; j < count; ++j) {
-    const Sphere& sphere = spheres[j];
-    Ball ball{sphere.center_at(t + half), sphere.radius + params_.inflation + sphere.velocity.norm() * half};
+    Ball ball = swept_ball(spheres[j], t);
     if (!ball.center.allFinite() || !std::isfinite(ball.radius)) continue;
     const double nearest = std::min((start - ball.center).norm(), (target - ball.center).norm());
     ball.radius = std::min(ball.radius, kShrink * nearest);
@@ -626,24 +624,26 @@ const Route& RoutePlanner::plan_within(const Eigen::Vector3d& start, const Eigen
   return route_;
 }
 
+RoutePlanner::Ball RoutePlanner::swept_ball(const Sphere& sphere, double t) const {
+  const double half = 0.5 * params_.lookahead;
+  return Ball{sphere.center_at(t + half), sphere.radius + params_.inflation + sphere.velocity.norm() * half};
+}
+
 double RoutePlanner::first_entry(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
                                  std::span<const Sphere> spheres, double t) const {
   const Eigen::Vector3d ab = target - start;
   const double length = ab.norm();
   if (!(length > 0.0)) return 0.0;
   const Eigen::Vector3d d = ab / length;
-  const double half = 0.5 * params_.lookahead;
   const int count = std::min<int>(static_cast<int>(spheres.size()), params_.max_spheres);
   double entry = length;
   for (int j = 0; j < count; ++j) {
-    const Sphere& sphere = spheres[j];
-    const Eigen::Vector3d center = sphere.center_at(t + half);
-    const double radius = sphere.radius + params_.inflation + sphere.velocity.norm() * half;
-    if (!center.allFinite() || !std::isfinite(radius)) continue;
+    const Ball ball = swept_ball(spheres[j], t);
+    if (!ball.center.allFinite() || !std::isfinite(ball.radius)) continue;
     // |start + s d - center|^2 = radius^2: s^2 + 2 b s + c = 0.
-    const Eigen::Vector3d offset = start - center;
+    const Eigen::Vector3d offset = start - ball.center;
     const double b = d.dot(offset);
-    const double c = offset.squaredNorm() - radius * radius;
+    const double c = offset.squaredNorm() - ball.radius * ball.radius;
     if (c <= 0.0) {  // the start is inside: held where it is if the segment goes deeper
       if (b < 0.0) return 0.0;
       continue;

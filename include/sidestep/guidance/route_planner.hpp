@@ -230,9 +230,12 @@ class RoutePlanner {
   bool smoothing_free(const Eigen::Vector3d& a, const Eigen::Vector3d& b, double slack = 0.0) {
     return smoothing_blocker(a, b, slack) == -1;
   }
-  // Where the segment [start, target] first enters one of the first max_spheres spheres,
-  // inflated and swept over the lookahead as the balls are but not shrunk off the start and the
-  // target (see reference_end()); the segment's length when it enters none.
+  // The sphere inflated and swept over [t, t + lookahead] (a planning ball before the shrink
+  // off the start and the target).
+  Ball swept_ball(const Sphere& sphere, double t) const;
+  // Where the segment [start, target] first enters one of the first max_spheres swept balls,
+  // not shrunk off the start and the target (see reference_end()); the segment's length when
+  // it enters none.
   double first_entry(const Eigen::Vector3d& start, const Eigen::Vector3d& target,
                      std::span<const Sphere> spheres, double t) const;
   // The slack of the kept route's own segments (RoutePlannerParams::keep_slack).
