@@ -342,22 +342,9 @@ TEST(RoutePlanner, FindsARouteWhenPushedInsideTheMargin) {
   EXPECT_GE(route_clearance(route, spheres, shrunk - 1e-5, 0.0), -1e-9);
 }
 
-// Six spheres of radius 1.2 boxing `target` in at 1.5 m along each axis (touching once
-// inflated by 0.3 m).
-std::vector<Sphere> boxed_in(const Vector3d& target) {
-  std::vector<Sphere> spheres;
-  for (int axis = 0; axis < 3; ++axis)
-    for (double sign : {-1.0, 1.0}) {
-      Vector3d c = target;
-      c[axis] += sign * 1.5;
-      spheres.push_back(Sphere{c, Vector3d::Zero(), 1.2});
-    }
-  return spheres;
-}
-
 TEST(RoutePlanner, NoPathWhenTheTargetIsEnclosed) {
   const Vector3d s(0, 0, 0), g(10, 0, 0);
-  const std::vector<Sphere> spheres = boxed_in(g);
+  const std::vector<Sphere> spheres = sidestep::fixtures::boxed_in(g);
   RoutePlanner planner(RoutePlannerParams{.inflation = 0.3, .max_spheres = 8});
   const Route& route = planner.plan(s, g, spheres, 0.0);
   EXPECT_EQ(planner.stats().status, RouteStatus::NoPath);
@@ -371,7 +358,7 @@ TEST(RoutePlanner, NoPathWhenTheTargetIsEnclosed) {
 // the start; a route's carrot still ends at the target.
 TEST(RoutePlanner, WithoutARouteTheCarrotHoldsShortOfTheSpheres) {
   const Vector3d start(0, 0.3, 0), target(10, 0, 0);
-  const std::vector<Sphere> box = boxed_in(target);
+  const std::vector<Sphere> box = sidestep::fixtures::boxed_in(target);
   const RoutePlannerParams params{.inflation = 0.3, .max_spheres = 8};
   RoutePlanner planner(params);
   const Route& route = planner.plan(start, target, box, 0.0);
@@ -482,7 +469,7 @@ TEST(RoutePlanner, ASearchStopsAtItsWorkBudgetWithoutARoute) {
   EXPECT_EQ(route.points[1], target);
 
   // A truly enclosed target the search proves quickly is NoPath within the budget.
-  const std::vector<Sphere> box = boxed_in(Vector3d(10, 0, 0));
+  const std::vector<Sphere> box = sidestep::fixtures::boxed_in(Vector3d(10, 0, 0));
   RoutePlanner boxed(RoutePlannerParams{.inflation = 0.3, .max_spheres = 8});
   boxed.plan(Vector3d::Zero(), Vector3d(10, 0, 0), box, 0.0);
   EXPECT_EQ(boxed.stats().status, RouteStatus::NoPath);

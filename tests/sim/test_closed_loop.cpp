@@ -377,12 +377,7 @@ TEST(ClosedLoop, AnEnclosedTargetIsApproachedAndTheDroneStopsInFrontOfIt) {
   // Without a clock in the loop: the sanitizers' slow build hit the time limit in three solves
   // of the sensed flight, which then took the fallback.
   s.controller.solver.time_limit = std::numeric_limits<double>::infinity();
-  for (int axis = 0; axis < 3; ++axis)
-    for (double sign : {-1.0, 1.0}) {
-      Eigen::Vector3d c = Eigen::Vector3d::Zero();
-      c[axis] = sign * 1.5;
-      s.obstacles.push_back(Sphere{c, Eigen::Vector3d::Zero(), 1.2});
-    }
+  s.obstacles = fixtures::boxed_in(s.target_position);
   RoutePlanner planner(route_planner_params(s));
   planner.plan_with_budget(s.start_position, s.target_position, s.obstacles, 0.0, mission_search_work(s));
   ASSERT_EQ(planner.stats().status, RouteStatus::NoPath);

@@ -52,6 +52,19 @@ inline std::vector<Sphere> enclosing_shell(int count = 64) {
   return shell;
 }
 
+/// Six spheres of radius 1.2 boxing `target` in at 1.5 m along each axis (touching once
+/// inflated by 0.3 m).
+inline std::vector<Sphere> boxed_in(const Eigen::Vector3d& target) {
+  std::vector<Sphere> spheres;
+  for (int axis = 0; axis < 3; ++axis)
+    for (double sign : {-1.0, 1.0}) {
+      Eigen::Vector3d c = target;
+      c[axis] += sign * 1.5;
+      spheres.push_back(Sphere{c, Eigen::Vector3d::Zero(), 1.2});
+    }
+  return spheres;
+}
+
 /// `count` spheres (count >= 1): `count - 1` of radius 0.5 in a grid 100 wide at 2.5 m spacing,
 /// 40 m above the line from (0, 0, 0) to (30, 0, 0), then one of radius 2 at (15, 0.2, -0.1)
 /// across it. A large field whose route passes one sphere (the route planner's smoothing cost
