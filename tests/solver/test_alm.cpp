@@ -355,6 +355,42 @@ TEST(Alm, HonoursOuterAndInnerBudgetsAndTimeLimit) {
   }
 }
 
+// The per-solve clock (a controller step's budget after a guidance plan): the smaller of it
+// and the params' limit applies; none left means no round at all, the start projected onto
+// the box; NaN means the params' limit; the next solve without one has the params' again.
+TEST(Alm, APerSolveTimeLimitBelowTheParamsOnesStopsTheSolve) {
+  const DistanceProblem p = sphere_problem();
+  AlmSolver<DistanceProblem> solver(p);  // params: no clock
+  Eigen::VectorXd reference = p.target;
+  const AlmStats converged = solver.solve(p, reference);
+  ASSERT_EQ(converged.status, SolverStatus::Converged);
+
+  for (double none_left : {0.0, -1.0}) {
+    solver.reset();
+    Eigen::VectorXd z = Eigen::Vector3d(10.0, -10.0, 0.5);  // outside the box
+    const AlmStats stats = solver.solve(p, z, none_left);
+    EXPECT_EQ(stats.status, SolverStatus::TimeLimit) << none_left;
+    EXPECT_EQ(stats.outer_iterations, 0) << none_left;
+    EXPECT_EQ(stats.inner_iterations, 0) << none_left;
+    EXPECT_EQ(z, Eigen::Vector3d(10.0, -10.0, 0.5).cwiseMax(p.lo).cwiseMin(p.hi)) << none_left;
+  }
+  for (double unlimited : {std::numeric_limits<double>::quiet_NaN(),
+                           std::numeric_limits<double>::infinity(), 1e6}) {
+    solver.reset();
+    Eigen::VectorXd z = p.target;
+    const AlmStats stats = solver.solve(p, z, unlimited);
+    EXPECT_EQ(stats.status, SolverStatus::Converged) << unlimited;
+    EXPECT_EQ(z, reference) << unlimited;
+  }
+  {
+    AlmParams params;
+    params.time_limit = 1e-9;  // the params' limit is the smaller one
+    AlmSolver<DistanceProblem> limited(p, params);
+    Eigen::VectorXd z = p.target;
+    EXPECT_EQ(limited.solve(p, z, 1e6).status, SolverStatus::TimeLimit);
+  }
+}
+
 TEST(Alm, MultiplierStateCanBeSetShiftedAndResizedWithTheProblem) {
   DistanceProblem p;
   p.target = Eigen::Vector3d::Zero();

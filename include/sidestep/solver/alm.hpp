@@ -260,7 +260,13 @@ class AlmSolver {
   /// Solves from z (n, in/out); z returns in the box unless the status is NotFinite.
   /// If n or m exceed the setup sizes the workspaces are resized first (that solve
   /// allocates).
-  AlmStats solve(const P& problem, VectorRef z);
+  AlmStats solve(const P& problem, VectorRef z) { return solve(problem, z, params_.time_limit); }
+
+  /// The same within min(time_limit, params().time_limit) seconds of wall clock: a caller
+  /// that has spent part of its period already (a controller step after a guidance plan)
+  /// passes what is left. A time_limit <= 0 ends the solve before its first round
+  /// (TimeLimit, z only projected onto the box); NaN means params().time_limit.
+  AlmStats solve(const P& problem, VectorRef z, double time_limit);
 
  private:
   /// psi(.; y, rho) as a PanocObjective.
@@ -285,8 +291,10 @@ class AlmSolver {
 };
 
 template <AlmProblem P>
-AlmStats AlmSolver<P>::solve(const P& problem, VectorRef z) {
+AlmStats AlmSolver<P>::solve(const P& problem, VectorRef z, double time_limit) {
   const Clock::time_point start = Clock::now();
+  const double clock_limit =
+      std::isnan(time_limit) ? params_.time_limit : std::min(time_limit, params_.time_limit);
   auto elapsed = [&start] { return std::chrono::duration<double>(Clock::now() - start).count(); };
   AlmStats stats;
   auto finish = [&](SolverStatus status) {
@@ -332,9 +340,12 @@ AlmStats AlmSolver<P>::solve(const P& problem, VectorRef z) {
   double previous_violation = std::numeric_limits<double>::infinity();
 
   for (int outer = 0; outer < params_.max_outer_iterations; ++outer) {
-    const double remaining_time = params_.time_limit - elapsed();
+    const double remaining_time = clock_limit - elapsed();
     const int remaining_iterations = params_.max_inner_iterations - stats.inner_iterations;
-    if (remaining_time <= 0.0) return finish(SolverStatus::TimeLimit);
+    if (remaining_time <= 0.0) {
+      if (outer == 0) z = z.cwiseMax(lower).cwiseMin(upper);  // no round ran: still in the box
+      return finish(SolverStatus::TimeLimit);
+    }
     if (remaining_iterations <= 0 && outer > 0) return finish(SolverStatus::MaxIterations);
 
     const AugmentedObjective objective{problem, y, penalty_};
