@@ -8,6 +8,7 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <limits>
 #include <vector>
 
 #include "sidestep/model/thrust_attitude.hpp"
@@ -63,6 +64,57 @@ INSTANTIATE_TEST_SUITE_P(
                     DeadlineCase{40, 1e-5, InnerMethod::GaussNewton},
                     DeadlineCase{20, 1e-14, InnerMethod::Panoc},
                     DeadlineCase{40, 1e-14, InnerMethod::Panoc}));
+
+// set_step_budget(): the caller's budget binds the next step only, where it is below
+// solver.time_limit (here none): with no time left the step runs no iteration and applies
+// the shifted plan when it is clear (status time_limit), or falls back; NaN is ignored.
+TEST(NmpcStepBudget, ABudgetWithNoTimeLeftStopsOneStepBeforeItsFirstIteration) {
+  NmpcParams p;
+  p.horizon = 20;
+  p.max_obstacles = 1;
+  p.time_limit = std::numeric_limits<double>::infinity();
+  p.weights.position = 1.0;
+  Nmpc<ThrustAttitude> nmpc(ThrustAttitude{}, p);
+  const Eigen::Vector3d target(10.0, 0.0, 5.0);
+  ThrustAttitude::State x = ThrustAttitude::State::Zero();
+  x << 0.0, 0.0, 5.0, 2.0, 0.0, 0.0, 0.0, 0.0;
+  const ControlCommand first = nmpc.step(x, 0.0, target, {});
+  ASSERT_EQ(first.status, SolverStatus::Converged);
+  ASSERT_GT(first.iterations, 0);
+  const Eigen::Vector3d second_input = nmpc.planned_inputs().segment<3>(3);  // u_1
+
+  x.head<3>() += 0.05 * x.segment<3>(3);
+  nmpc.set_step_budget(0.0);
+  const ControlCommand starved = nmpc.step(x, 0.05, target, {});
+  EXPECT_EQ(nmpc.last_stats().status, SolverStatus::TimeLimit);
+  EXPECT_EQ(nmpc.last_stats().outer_iterations, 0);
+  EXPECT_EQ(starved.iterations, 0);
+  EXPECT_EQ(starved.status, SolverStatus::TimeLimit);  // the clear shifted plan is kept
+  EXPECT_EQ(starved.fallback, FallbackKind::None);
+  EXPECT_EQ(starved.u, second_input);
+
+  // One step only: the next has no budget again, and NaN sets none.
+  x.head<3>() += 0.05 * x.segment<3>(3);
+  nmpc.set_step_budget(std::numeric_limits<double>::quiet_NaN());
+  const ControlCommand next = nmpc.step(x, 0.1, target, {});
+  EXPECT_EQ(next.status, SolverStatus::Converged);
+  EXPECT_GT(next.iterations, 0);
+
+  // No time left where the shifted plan runs into a new sphere: a fallback, whose braking
+  // solve has no time either (its plan is the hover plan it starts from), still finite.
+  x.head<3>() += 0.05 * x.segment<3>(3);
+  const Sphere ahead{Eigen::Vector3d(x(0) + 2.0, 0.0, 5.0), Eigen::Vector3d::Zero(), 0.3};
+  const std::vector<Sphere> spheres{ahead};
+  nmpc.set_step_budget(-1.0);
+  const ControlCommand cornered = nmpc.step(x, 0.15, target, spheres);
+  EXPECT_EQ(nmpc.last_stats().status, SolverStatus::TimeLimit);
+  EXPECT_EQ(cornered.iterations, 0);
+  EXPECT_EQ(cornered.status, SolverStatus::Fallback);
+  EXPECT_TRUE(cornered.u.allFinite());
+  // And with time again the same problem is solved.
+  const ControlCommand solved = nmpc.step(x, 0.15, target, spheres);
+  EXPECT_EQ(solved.status, SolverStatus::Converged);
+}
 
 }  // namespace
 }  // namespace sidestep

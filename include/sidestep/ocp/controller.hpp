@@ -68,6 +68,14 @@ class Controller {
   /// Forget any warm start (e.g. after an estimator reset).
   virtual void reset() = 0;
 
+  /// The wall-clock time (s) the next step() may take, from its start: a caller that spent
+  /// part of the control period before the step (the simulator's guidance plan) passes what
+  /// is left, so that plan and step together keep the period. The controller's own limit
+  /// applies where it is smaller; <= 0 leaves no time to solve (the controller falls back at
+  /// once); NaN is ignored. It applies to the next step only. Controllers without a clock
+  /// ignore it. Allocation-free, never throws.
+  virtual void set_step_budget(double /*seconds*/) {}
+
   /// A known acceleration the prediction model should add (m/s^2), e.g. the filter's wind
   /// estimate; zero by default. Controllers whose model cannot take one ignore it.
   /// Allocation-free, never throws.

@@ -12,7 +12,10 @@
 //      the penalty divided by the ALM's penalty_factor, down to its initial value), unless
 //      the last solve did not converge (5.); on the first step (or after reset()) the inputs
 //      start at hover, clipped to the box;
-//   3. the ALM solves within solver.time_limit and solver.max_iterations;
+//   3. the ALM solves within solver.max_iterations and, of the step's clock (solver.time_limit,
+//      or less when the caller's set_step_budget() leaves less), all but the fifth kept for
+//      the fallback's braking solve, so that the whole step keeps the clock (to an
+//      iteration);
 //   4. u_0 of the plan is applied, unless the solve failed: non-finite values (or a state or
 //      target that is not finite), an infeasible problem, or a solve stopped by its budget
 //      or clock whose plan violates the obstacle constraints by more than their tolerance.
@@ -20,9 +23,10 @@
 //      - the previous plan shifted by one stage (hover on the first step), if its rollout
 //        from the current state keeps out of every keep-out shell (to the tolerance);
 //      - else a braking plan: the obstacle-free problem of holding the current position
-//        (decelerate to hover here), solved by a second, small solver within a fifth of the
-//        time limit, and checked against the obstacles: whichever of the two plans violates
-//        the shells least is applied;
+//        (decelerate to hover here), solved by a second, small solver within what is left of
+//        the step's clock (the fifth kept for it, more when the solve ended early), and
+//        checked against the obstacles: whichever of the two plans violates the shells least
+//        is applied;
 //      ControlCommand::fallback says which, and the applied plan becomes the next warm
 //      start, so the controller never warm-starts from a rejected iterate. A plan stopped
 //      by the budget or clock is kept (status max_iterations / time_limit, no fallback) when
@@ -36,6 +40,7 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <limits>
 #include <span>
@@ -67,7 +72,9 @@ struct NmpcParams {
   /// keep-out radius of 2.5 m is 0.02 mm inside the shell.
   double constraint_tolerance = 1e-4;
   int max_iterations = 500;  ///< PANOC iterations per step, over all ALM rounds
-  double time_limit = 0.05;  ///< wall-clock budget per step (s)
+  /// Wall-clock budget per step (s), the fallback's braking solve included: the plan's
+  /// solve gets (1 - kBrakingShare) of it (Nmpc).
+  double time_limit = 0.05;
   /// The ALM's inner solver: Gauss-Newton with a Riccati QP (few iterations) or PANOC.
   InnerMethod method = InnerMethod::GaussNewton;
   /// The ALM's schedule and PANOC's inner settings; its tolerances, budgets and clock are
@@ -82,6 +89,10 @@ class Nmpc final : public Controller<Model> {
   using Input = typename Model::Input;
   using Problem = NmpcProblem<Model>;
   static constexpr int kNu = Model::kNu;
+  /// The share of a step's clock kept for the fallback's braking solve; the plan's solve
+  /// gets the rest. A fifth, as the braking solve had on top of the limit before the step
+  /// kept its clock as a whole.
+  static constexpr double kBrakingShare = 0.2;
 
   /// Throws std::invalid_argument on bad params (see NmpcProblem, AlmParams).
   Nmpc(const Model& model, const NmpcParams& params)
@@ -133,6 +144,10 @@ class Nmpc final : public Controller<Model> {
   /// One solve with the references already set (unless !references_finite).
   ControlCommand solve(const State& x, double t, std::span<const Sphere> obstacles,
                        bool references_finite) {
+    // The step's clock: the params' limit, or the caller's budget for this step if smaller.
+    step_start_ = Clock::now();
+    step_budget_ = std::min(params_.time_limit, pending_budget_);
+    pending_budget_ = std::numeric_limits<double>::infinity();
     const int previous_spheres = problem_.num_spheres();
     if (warm_) {
       problem_.shift_inputs(inputs_);
@@ -157,7 +172,7 @@ class Nmpc final : public Controller<Model> {
       solver_.reset();
     }
 
-    last_stats_ = solver_.solve(problem_, inputs_);
+    last_stats_ = solver_.solve(problem_, inputs_, (1.0 - kBrakingShare) * step_budget_);
     if (last_stats_.status != SolverStatus::Converged) {
       // Forget what the failed solve learnt, even when its plan is applied (as is below, or
       // by fallback()): on a problem with no solution (an estimate inside a shell that the
@@ -205,6 +220,11 @@ class Nmpc final : public Controller<Model> {
       model.params.external_acceleration = acceleration;
       problem_.set_model(model);
     }
+  }
+
+  /// The next step's clock is min(time_limit, seconds) (Controller::set_step_budget).
+  void set_step_budget(double seconds) override {
+    if (!std::isnan(seconds)) pending_budget_ = seconds;
   }
 
   /// Cold start: hover inputs, zero multipliers, initial penalty.
@@ -262,8 +282,7 @@ class Nmpc final : public Controller<Model> {
     AlmParams alm = alm_params(p);
     alm.max_outer_iterations = 1;
     alm.max_inner_iterations = kBrakingIterations;
-    alm.time_limit = 0.2 * p.time_limit;
-    return alm;
+    return alm;  // its clock is what the step has left (fallback())
   }
 
   /// The failed solve's replacement (see the header): the shifted previous plan if it is
@@ -293,7 +312,9 @@ class Nmpc final : public Controller<Model> {
       problem_.set_obstacles(std::span<const Sphere>{}, t, params_.safety_margin);
       for (int k = 0; k < params_.horizon; ++k) braking_.template segment<kNu>(kNu * k) = hover_;
       brake_solver_.reset();
-      const AlmStats braking = brake_solver_.solve(problem_, braking_);
+      const double left =
+          step_budget_ - std::chrono::duration<double>(Clock::now() - step_start_).count();
+      const AlmStats braking = brake_solver_.solve(problem_, braking_, left);
       problem_.set_obstacles(obstacles, t, params_.safety_margin);
       if (braking.status != SolverStatus::NotFinite && braking_.allFinite()) {
         inputs_.swap(braking_);
@@ -321,6 +342,8 @@ class Nmpc final : public Controller<Model> {
     return command;
   }
 
+  using Clock = std::chrono::steady_clock;
+
   /// Inner iterations of the braking solve (a Newton solve of the obstacle-free problem
   /// takes a handful).
   static constexpr int kBrakingIterations = 30;
@@ -341,6 +364,9 @@ class Nmpc final : public Controller<Model> {
   std::vector<Eigen::Vector3d> predicted_;  // N + 1 positions (m)
   AlmStats last_stats_{};
   bool warm_ = false;
+  double pending_budget_ = std::numeric_limits<double>::infinity();  // set_step_budget's
+  double step_budget_ = std::numeric_limits<double>::infinity();     // this step's clock (s)
+  Clock::time_point step_start_{};
 };
 
 }  // namespace sidestep
