@@ -219,6 +219,12 @@ RunResult run_closed_loop(const Scenario& s, const std::atomic<bool>* cancel) {
       const Eigen::Vector3d here = x_for_controller.template head<3>();
       planner->plan(here, s.target_position, avoid, t);
       planner->reference(here, s.guidance.speed, s.dt, references, s.guidance.deceleration);
+      // The step's clock (solver.time_limit) covers the plan too: the controller gets what
+      // the plan left of it, so that a searching plan (up to ~28 ms here) and a solve that
+      // runs into its limit do not add up to more than the period.
+      const double planned =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+      controller->set_step_budget(s.controller.solver.time_limit - planned);
       command = controller->step(x_for_controller, t, std::span<const Eigen::Vector3d>(references), avoid);
     } else {
       command = controller->step(x_for_controller, t, s.target_position, avoid);

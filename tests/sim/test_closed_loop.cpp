@@ -433,6 +433,34 @@ TEST(ClosedLoop, TheShippedEnclosureHasNoRouteAndItsCarrotStopsOutsideIt) {
   EXPECT_LT(planner.stats().search_work + planner.stats().smoothing_work, searched / 100);
 }
 
+// The step's clock (solver.time_limit) covers the guidance plan as well as the solve: the
+// controller gets what the plan left. In the shipped enclosure every eleventh plan searches
+// (no_path_retry), for far longer (~28 ms here, its budget) than a 2 ms limit, so those
+// steps' solves start with no time left and run no iteration, and apply the shifted plan or
+// a fallback; the other steps' plans test the straight segment only and their solves run.
+// With the plan's time not counted, every solve would get its 1.6 ms and iterate.
+TEST(ClosedLoop, AStepsPlanSpendsItsSolversClock) {
+  Scenario s = load("enclosed-target");
+  s.duration = 3.0;  // 60 steps, all of them far from the shell (20 m away)
+  s.controller.solver.time_limit = 2e-3;
+  const RunResult run = simulate(s);
+  int starved = 0, solved = 0;
+  for (const StepRecord& row : run.log.steps) {
+    EXPECT_TRUE(row.u.allFinite());
+    if (row.iterations == 0 && row.status != SolverStatus::Converged) {
+      ++starved;
+      EXPECT_TRUE(row.status == SolverStatus::TimeLimit || row.status == SolverStatus::Fallback)
+          << "t " << row.t << ": " << to_string(row.status);
+    } else if (row.iterations > 0) {
+      ++solved;
+    }
+  }
+  EXPECT_GE(starved, 4) << "the searching steps (one in eleven)";
+  EXPECT_LE(starved, 12);
+  EXPECT_GE(solved, 40);
+  EXPECT_FALSE(run.summary.collision);
+}
+
 // The shipped wall (scenarios/wall-with-hole.yaml, 221 spheres) is the case the mission plan
 // is for at the default budget: planned as the simulator plans, a step's search runs out and
 // the mission plan's finds the way through the hole (where its route crosses the wall's
