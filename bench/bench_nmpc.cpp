@@ -35,7 +35,9 @@
 // added around the path of the seed's run at that N, a third of them reaching into it so
 // that their constraints are active, the rest off to the sides), "static-obstacle N=20
 // 1 sphere", the seed's scenario exactly but for the horizon (also the seed's own N = 14),
-// the seed's dynamic-obstacle scenario at N = 20 and 40, 16 spheres at N = 40 without the
+// the seed's dynamic-obstacle scenario at N = 20 and 40, the static N = 20 and dynamic
+// N = 20 and 40 states with exact QPs (GaussNewtonParams::qp_tolerance_fraction 0), 16
+// spheres at N = 40 without the
 // interior QP start (GaussNewtonParams::interior_start_horizon), the static N = 20 states
 // with an input weight of 0.01 instead of the seed's 0 (what the steps after arrival cost
 // with it), and BM_InteriorStart: the
@@ -171,12 +173,14 @@ void replay(benchmark::State& state, int horizon, int num_spheres,
             sidestep::InnerMethod method = sidestep::InnerMethod::GaussNewton,
             const char* scenario = "static-obstacle",
             int interior_start_horizon = sidestep::GaussNewtonParams{}.interior_start_horizon,
-            double input_weight = -1.0) {
+            double input_weight = -1.0,
+            double qp_tolerance_fraction = sidestep::GaussNewtonParams{}.qp_tolerance_fraction) {
   const Recording& rec = recording(scenario, horizon, num_spheres);
   const Scenario& s = rec.scenario;
   NmpcParams params = sidestep::nmpc_params(s);
   params.method = method;
   params.alm.gauss_newton.interior_start_horizon = interior_start_horizon;
+  params.alm.gauss_newton.qp_tolerance_fraction = qp_tolerance_fraction;
   if (input_weight >= 0.0) params.weights.input = input_weight;
   Nmpc<ThrustAttitude> controller(ThrustAttitude{}, params);
   const std::span<const Sphere> spheres(s.obstacles);
@@ -282,6 +286,27 @@ BENCHMARK_CAPTURE(replay, dynamic-obstacle N=20, 20, 1, sidestep::InnerMethod::G
     ->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(replay, dynamic-obstacle N=40, 40, 1, sidestep::InnerMethod::GaussNewton,
                   "dynamic-obstacle")
+    ->UseManualTime()
+    ->Iterations(3)
+    ->Unit(benchmark::kMillisecond);
+// The QPs solved exactly (GaussNewtonParams::qp_tolerance_fraction 0) instead of to the
+// solve's tolerance, on the same recorded states as the rows without "exact QPs"
+// (solver/gauss_newton.hpp has the measurements).
+BENCHMARK_CAPTURE(replay, static-obstacle N=20 1 sphere exact QPs, 20, 1,
+                  sidestep::InnerMethod::GaussNewton, "static-obstacle",
+                  sidestep::GaussNewtonParams{}.interior_start_horizon, -1.0, 0.0)
+    ->UseManualTime()
+    ->Iterations(5)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(replay, dynamic-obstacle N=20 exact QPs, 20, 1,
+                  sidestep::InnerMethod::GaussNewton, "dynamic-obstacle",
+                  sidestep::GaussNewtonParams{}.interior_start_horizon, -1.0, 0.0)
+    ->UseManualTime()
+    ->Iterations(3)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(replay, dynamic-obstacle N=40 exact QPs, 40, 1,
+                  sidestep::InnerMethod::GaussNewton, "dynamic-obstacle",
+                  sidestep::GaussNewtonParams{}.interior_start_horizon, -1.0, 0.0)
     ->UseManualTime()
     ->Iterations(3)
     ->Unit(benchmark::kMillisecond);

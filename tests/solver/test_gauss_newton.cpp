@@ -145,6 +145,41 @@ TEST(GaussNewton, MatchesPanocOnRandomUnconstrainedCases) {
   RecordProperty("worst_cost_gap_over_panoc", scientific(worst_gap));
 }
 
+// The QPs stop at the solve's tolerance (qp_tolerance_fraction 1, the default) instead of
+// solving exactly (0): inexact Newton steps, with the solve's own stopping test unchanged.
+// On random cases with both weight sets (the seed's zero input weight: bang-bang plans) at the
+// NMPC's tolerance, both end Converged with the projected gradient, recomputed here, within
+// the tolerance, and at the same cost to well within what that residual allows.
+TEST(GaussNewton, InexactQpsEndWithinTheSolvesToleranceAtTheExactQpsCost) {
+  std::mt19937 rng(17);
+  constexpr double kTolerance = 1e-5;
+  double worst_gap = 0.0;
+  for (int trial = 0; trial < 16; ++trial) {
+    const bool seed = trial % 2 == 0;
+    Problem problem = make_problem(seed, 0);
+    random_case(rng, problem);
+    const Eigen::VectorXd y(0);
+    double costs[2] = {0.0, 0.0};
+    for (const double fraction : {1.0, 0.0}) {
+      GaussNewtonParams params;
+      params.qp_tolerance_fraction = fraction;
+      Solver solver(kHorizon, params);
+      Eigen::VectorXd z = hover_plan(problem);
+      const PanocStats stats = solver.solve(problem, y, 1.0, z, PanocLimits{kTolerance, 500, 10.0});
+      ASSERT_EQ(stats.status, SolverStatus::Converged) << "trial " << trial << ", fraction " << fraction;
+      EXPECT_LE(projected_gradient_residual(problem, z), kTolerance)
+          << "trial " << trial << ", fraction " << fraction;
+      EXPECT_TRUE((z.array() >= problem.lower_bounds().array()).all());
+      EXPECT_TRUE((z.array() <= problem.upper_bounds().array()).all());
+      costs[fraction == 0.0 ? 1 : 0] = problem.cost(z);
+    }
+    const double gap = std::abs(costs[0] - costs[1]) / std::max(1.0, std::abs(costs[1]));
+    EXPECT_LE(gap, 1e-6) << "trial " << trial << ": " << costs[0] << " vs exact QPs " << costs[1];
+    worst_gap = std::max(worst_gap, gap);
+  }
+  RecordProperty("worst_cost_gap", scientific(worst_gap));
+}
+
 // Started near a solution (one solve, then a perturbation of 1e-3 per input), it converges
 // back to a 1e-10 residual in a few iterations (QP solves, the retries with more damping
 // included); the Gauss-Newton model without the dynamics' curvature converged linearly and
@@ -249,7 +284,9 @@ TEST(GaussNewton, ANonConvexNewtonModelIsRetriedWithGaussNewtonsAtTheSameDamping
 
 // The Gauss-Newton QP after a non-convex first Newton QP starts with interior-point
 // iterations (interior_start_horizon 1: at every horizon); it ends at the same exact QP
-// minimiser, so the solve takes the same iterates as without (INT_MAX: never), to rounding.
+// minimiser, so the solve takes the same iterates as without (INT_MAX: never), to rounding,
+// when the QPs are solved exactly (qp_tolerance_fraction 0; inexact QPs stop where their
+// paths take them, within the QP's tolerance of either).
 TEST(GaussNewton, TheInteriorStartOfTheFirstGaussNewtonQpChangesNoIterate) {
   std::mt19937 rng(17);
   int interior_starts = 0;
@@ -259,6 +296,7 @@ TEST(GaussNewton, TheInteriorStartOfTheFirstGaussNewtonQpChangesNoIterate) {
     GaussNewtonParams with, without;
     with.interior_start_horizon = 1;
     without.interior_start_horizon = std::numeric_limits<int>::max();
+    with.qp_tolerance_fraction = without.qp_tolerance_fraction = 0.0;
     Solver solver_with(kHorizon, with), solver_without(kHorizon, without);
     const ModelRecorder recorder_with{problem, solver_with, {}};
     const ModelRecorder recorder_without{problem, solver_without, {}};
@@ -665,6 +703,12 @@ TEST(GaussNewton, RejectsBadParams) {
   // The QPs release only the strongly wrong-signed bounds (solver/box_lq.hpp), unlike
   // BoxLqSolver's default.
   EXPECT_EQ(GaussNewtonParams{}.qp_release_fraction, 0.7);
+  for (const double fraction : {-0.1, 1.1, std::nan("")}) {
+    p = {};
+    p.qp_tolerance_fraction = fraction;
+    EXPECT_THROW(Solver(kHorizon, p), std::invalid_argument) << fraction;
+  }
+  EXPECT_EQ(GaussNewtonParams{}.qp_tolerance_fraction, 1.0);  // inexact QPs by default
   EXPECT_THROW(Solver(0), std::invalid_argument);
   // The ALM refuses Gauss-Newton for a problem without a model.
   struct NoModel {

@@ -474,6 +474,13 @@ class BoxLqSolver {
     bounds_crossed_ = !bounds_ordered(u_min, u_max);
   }
 
+  /// The KKT residual at which the next solves stop (BoxLqParams::tolerance), e.g. an outer
+  /// Newton method's inexact steps (solver/gauss_newton.hpp). A value that is negative or
+  /// not finite leaves it unchanged.
+  void set_tolerance(double tolerance) noexcept {
+    if (tolerance >= 0.0 && std::isfinite(tolerance)) params_.tolerance = tolerance;
+  }
+
   int horizon() const { return problem_.horizon; }
   /// The problem solved: R carries the regularisation if it was added.
   const Problem& problem() const { return problem_; }

@@ -86,6 +86,31 @@
 // is wall time and includes the interior phase's one-off nextafter, ddc7a4c; the README's
 // 18:05 UTC figures precede that commit.)
 //
+// Inexact QPs (GaussNewtonParams::qp_tolerance_fraction, 1 by default): each QP stops once
+// its own KKT residual (the damped model's projected gradient) is within the solve's
+// tolerance, instead of at the exact minimiser (BoxLqParams' 1e-10). The solve's stopping
+// test, on psi's projected gradient, is unchanged, so the plan meets the same tolerance; a
+// step that leaves psi's residual above it is followed by another Newton step, whose QP then
+// starts from a residual near the tolerance. Why: with the seed's zero input weight a hover
+// step's first QP makes its decrease in a few projected steps and then spends most of its
+// active-set iterations (33 of 41 on one step traced with a scratch copy of this solver)
+// releasing and re-holding bounds of nearly degenerate late roll inputs one or two at a time,
+// each changing the model's value by 1e-5..1e-10, while it drives the QP's residual from
+// ~1e-5 to below 1e-6: precision the solve's 1e-5 does not ask for. Measured with
+// build/bench/bench_nmpc --benchmark_filter='^replay/(static-obstacle N=20 1 sphere/|static-
+// obstacle N=20 1 sphere exact|dynamic-obstacle)' (the same recorded states with exact and
+// inexact QPs, 2026-12-25, one run), exact -> inexact: static-obstacle N = 20 median step
+// 147 -> 115 us (after arrival 183 -> 135, before 64 -> 59), p99 488 -> 364 us, 5.60 -> 5.24
+// QPs per step; dynamic-obstacle N = 20 173 -> 148 us, 18.9 -> 18.2 QPs, every step
+// converged in both; N = 40 502 -> 480 us, 5 -> 7 of 500 steps at the iteration budget
+// (those where the sphere sweeps over the hovering drone). Tried as well with the scratch
+// copy, on the static N = 20 replay, and slower: a forcing term relative to the current
+// residual (eta ||r||, inexact Newton in the style of Dembo, Eisenstat and Steihaug), since a
+// first QP cut short left its active-set work to the later ones (after arrival 5.9 -> 10.9
+// QPs per step at eta = 0.01, the median step there up 20 %), and a larger minimum damping,
+// which shortens the first QP but slows the Newton steps after it (1e-4: the after-arrival
+// median up 24 %).
+//
 // Stopping: ||u - P(u - grad psi)||_inf <= tolerance (the projected-gradient residual, the
 // KKT stationarity residual of the box-constrained problem), the iteration budget
 // (MaxIterations), the clock (TimeLimit), or a step whose slope g'd is within the rounding
@@ -139,6 +164,11 @@ struct GaussNewtonParams {
   /// BoxLqParams::factor_updates of the QPs: a bound change updates the Riccati factors of
   /// the stages below it instead of re-factorising them (solver/box_lq.hpp, factorise()).
   bool qp_factor_updates = true;
+  /// Each QP stops at a KKT residual of this fraction of the solve's tolerance (in [0, 1];
+  /// never below BoxLqParams' 1e-10): an inexact Newton step, where the solve's own
+  /// stopping test, on psi's projected gradient, is unchanged (the header has why and the
+  /// measurements).
+  double qp_tolerance_fraction = 1.0;
 };
 
 /// Throws std::invalid_argument naming the first bad field.
@@ -160,6 +190,8 @@ inline void validate(const GaussNewtonParams& params) {
     fail("interior_start_horizon", ">= 1", params.interior_start_horizon);
   if (!(params.qp_release_fraction >= 0.0 && params.qp_release_fraction < 1.0))
     fail("qp_release_fraction", "in [0, 1)", params.qp_release_fraction);
+  if (!(params.qp_tolerance_fraction >= 0.0 && params.qp_tolerance_fraction <= 1.0))
+    fail("qp_tolerance_fraction", "in [0, 1]", params.qp_tolerance_fraction);
 }
 
 /// A problem Gauss-Newton can solve: an AlmProblem over stacked inputs (n = kNu N) that
@@ -226,6 +258,7 @@ class GaussNewtonSolver {
     }
     if (!limits_defined(limits)) return finish(SolverStatus::NotFinite);  // see PanocLimits
     z = z.cwiseMax(lower).cwiseMin(upper);
+    qp_.set_tolerance(std::max(kExactQpTolerance, params_.qp_tolerance_fraction * limits.tolerance));
 
     double psi = problem.gauss_newton_model(z, y, rho, gradient_, qp_, ModelCurvature::Newton);
     ++stats.gradient_evaluations;
@@ -369,6 +402,8 @@ class GaussNewtonSolver {
   /// (measured on the seed's replay: 12.7 iterations per step on average, against 16.2
   /// starting from the lm the previous solve ended with; 0.1 gave 12.9, 1 gave 18.2).
   static constexpr double kStartFraction = 0.3;
+  /// The QPs' tolerance floor: BoxLqParams' default, an exact solve.
+  static constexpr double kExactQpTolerance = BoxLqParams{}.tolerance;
 
   /// lm *= kNotConvexGrowth (capped): Newton's model gave no usable step at this iterate
   /// and Gauss-Newton's was tried there already.
