@@ -84,7 +84,19 @@
 // the dynamic one fell by 8 %). Hence the threshold of 24: between N = 20, where it did not
 // pay in every run, and N = 26, the shortest horizon measured where it did. (The table's run
 // is wall time and includes the interior phase's one-off nextafter, ddc7a4c; the README's
-// 18:05 UTC figures precede that commit.)
+// 18:05 UTC figures precede that commit.) Those figures were taken with exact QPs. With the
+// QPs stopping at the solve's tolerance (below), which cuts the same late active-set work,
+// the start pays less: the same sweep (2026-12-25, 1b99605, two runs, never / always, ms)
+// gave
+//
+//   N                    20           26           30           34           40
+//   static-obstacle   0.157/0.175  0.177/0.248  0.246/0.311  0.267/0.341  0.339/0.407
+//   dynamic-obstacle  0.142/0.187  0.241/0.270  0.331/0.317  0.391/0.378  0.493/0.461
+//
+// with the static p99 still lower with the start (N = 40: 1.10 / 0.90 ms), and the 16-sphere
+// field at N = 40 0.40 ms without it against 0.44 ms with it (bench_nmpc's `16 spheres N=40
+// no interior start` row). The threshold is kept until it is measured again over more cases:
+// the medians now favour never on the static cases and the start on the dynamic ones.
 //
 // Inexact QPs (GaussNewtonParams::qp_tolerance_fraction, 1 by default): each QP stops once
 // its own KKT residual (the damped model's projected gradient) is within the solve's
