@@ -152,6 +152,7 @@ py::dict scenario_to_dict(const Scenario& s) {
   guidance["speed"] = s.guidance.speed;
   guidance["deceleration"] = s.guidance.deceleration;
   guidance["max_search_work"] = s.guidance.max_search_work;
+  guidance["no_path_retry"] = s.guidance.no_path_retry;
   d["guidance"] = guidance;
   py::dict simulation;
   simulation["substeps"] = s.simulation.substeps;

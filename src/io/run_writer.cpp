@@ -307,7 +307,8 @@ std::string scenario_json(const Scenario& s) {
   j["guidance"] = {{"type", s.guidance.type == GuidanceKind::Route ? "route" : "none"},
                    {"speed", s.guidance.speed},
                    {"deceleration", s.guidance.deceleration},
-                   {"max_search_work", s.guidance.max_search_work}};
+                   {"max_search_work", s.guidance.max_search_work},
+                   {"no_path_retry", s.guidance.no_path_retry}};
   j["simulation"] = {{"substeps", s.simulation.substeps}, {"seed", s.simulation.seed}};
   return j.dump(2) + "\n";
 }

@@ -983,12 +983,14 @@ void read_sensing(const Map& top, Scenario& s) {
 }
 
 void read_guidance(const Map& top, Scenario& s) {
-  const auto guidance = top.map("guidance", {"type", "speed", "deceleration", "max_search_work"});
+  const auto guidance =
+      top.map("guidance", {"type", "speed", "deceleration", "max_search_work", "no_path_retry"});
   if (!guidance) return;
   guidance->choice("type", s.guidance.type, kGuidance);
   guidance->number("speed", s.guidance.speed, Range{0.0, kMaxGuidanceSpeed, true});
   guidance->number("deceleration", s.guidance.deceleration, Range{0.0, kMaxGuidanceDeceleration});
   guidance->integer("max_search_work", s.guidance.max_search_work, kMinRouteSearchWork, kMaxRouteSearchWork);
+  guidance->integer("no_path_retry", s.guidance.no_path_retry, 0, kMaxNoPathRetryPlans);
 }
 
 void read_simulation(const Map& top, Scenario& s) {

@@ -54,6 +54,9 @@ Model make_model() {
 
 static_assert(GuidanceConfig{}.max_search_work == RoutePlannerParams{}.max_search_work,
               "the scenario's default route budget is the planner's");
+static_assert(GuidanceConfig{}.no_path_retry == RoutePlannerParams{}.no_path_retry &&
+                  scenario_limits::kMaxNoPathRetryPlans == kMaxNoPathRetry,
+              "the scenario's no-route wait is the planner's, with its bound");
 
 template <class Model>
 RunResult run_closed_loop(const Scenario& s, const std::atomic<bool>* cancel) {
@@ -274,6 +277,7 @@ RoutePlannerParams route_planner_params(const Scenario& scenario) {
   params.max_spheres = std::max(1, static_cast<int>(scenario.obstacles.size()));  // as sphere_capacity
   params.lookahead = scenario.controller.horizon * scenario.dt;
   params.max_search_work = scenario.guidance.max_search_work;
+  params.no_path_retry = scenario.guidance.no_path_retry;
   return params;
 }
 

@@ -1201,6 +1201,16 @@ TEST(ScenarioLoader, GuidanceDefaultsToARouteAndRejectsBadValues) {
   EXPECT_DOUBLE_EQ(off.guidance.speed, 2.5);
   EXPECT_DOUBLE_EQ(off.guidance.deceleration, 0.0);
   EXPECT_EQ(off.guidance.max_search_work, 400'000'000);
+  EXPECT_EQ(defaults.guidance.no_path_retry, 10);
+  for (const int wait : {0, 25, 1000000}) {
+    const std::string text = "guidance: {no_path_retry: " + std::to_string(wait) + "}\n";
+    EXPECT_EQ(parse_scenario(base_with("guidance", text)).guidance.no_path_retry, wait) << text;
+  }
+  for (const char* bad : {"-1", "2.5", "1000001", "1e9", "never"}) {
+    const std::string text = std::string("guidance: {no_path_retry: ") + bad + "}\n";
+    SCOPED_TRACE(text);
+    EXPECT_FALSE(issue_at(issues_of(base_with("guidance", text)), "guidance.no_path_retry").message.empty());
+  }
   for (const char* bad : {"999", "1.5e10", "1500.5", "-1", "a lot"}) {
     const std::string text = std::string("guidance: {max_search_work: ") + bad + "}\n";
     const auto work_issues = issues_of(base_with("guidance", text));

@@ -51,7 +51,7 @@ SCHEMA_KEYS = sorted(
         "attitude", "tolerance", "center", "radius", "type", "horizon", "integrator", "weights", "input_bounds",
         "solver", "min", "max", "method", "time_limit", "max_iterations", "process_noise", "initial_std", "gnss",
         "rate", "sigma", "outages", "glitches", "start", "end", "offset", "wind", "range", "speed", "substeps",
-        "seed", "deceleration", "max_search_work",
+        "seed", "deceleration", "max_search_work", "no_path_retry",
     }
 )
 

@@ -433,6 +433,29 @@ TEST(ClosedLoop, TheShippedEnclosureHasNoRouteAndItsCarrotStopsOutsideIt) {
   EXPECT_LT(planner.stats().search_work + planner.stats().smoothing_work, searched / 100);
 }
 
+// guidance.no_path_retry reaches the planner: in the shipped enclosure, after the first plan's
+// search finds no route, the next `wait` plans only test the straight segment and the one
+// after them searches again; 0 searches at every plan.
+TEST(ClosedLoop, TheScenariosNoRouteWaitIsThePlannersWait) {
+  Scenario s = load("enclosed-target");
+  for (const int wait : {0, 3}) {
+    s.guidance.no_path_retry = wait;
+    const RoutePlannerParams params = route_planner_params(s);
+    EXPECT_EQ(params.no_path_retry, wait);
+    RoutePlanner planner(params);
+    std::vector<bool> skipped;
+    for (int k = 0; k <= wait + 1; ++k) {
+      const Eigen::Vector3d here = s.start_position - Eigen::Vector3d(0.01 * k, 0.0, 0.0);
+      planner.plan(here, s.target_position, s.obstacles, s.dt * k);
+      ASSERT_EQ(planner.stats().status, RouteStatus::NoPath) << "wait " << wait << ", plan " << k;
+      skipped.push_back(planner.stats().search_skipped);
+    }
+    std::vector<bool> expected(static_cast<std::size_t>(wait + 2), true);
+    expected.front() = expected.back() = false;  // the first search, and the one after the wait
+    EXPECT_EQ(skipped, expected) << "wait " << wait;
+  }
+}
+
 // The step's clock (solver.time_limit) covers the guidance plan as well as the solve: the
 // controller gets what the plan left. In the shipped enclosure every eleventh plan searches
 // (no_path_retry), for far longer (~28 ms here, its budget) than a 2 ms limit, so those

@@ -95,6 +95,11 @@ struct GuidanceConfig {
   /// route needs more gets the straight reference. Larger budgets plan such fields, at their
   /// cost in solve_ms.
   long long max_search_work = 10'000'000;
+  /// Plans after a search that found no route that test only the straight segment before
+  /// the next search (RoutePlannerParams::no_path_retry, whose default this is): an enclosed
+  /// target is searched for every 11th step instead of at every step. 0 searches at every
+  /// step.
+  int no_path_retry = 10;
 };
 
 struct SimulationConfig {

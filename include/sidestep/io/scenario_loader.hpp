@@ -47,6 +47,8 @@ inline constexpr double kMaxGuidanceDeceleration = 100.0;  ///< guidance.deceler
 /// 1-3 ns a unit the largest is up to ~30 s of planning per step, the smallest ~1 us).
 inline constexpr long long kMinRouteSearchWork = 1000;
 inline constexpr long long kMaxRouteSearchWork = 10'000'000'000;
+/// guidance.no_path_retry, in [0, kMaxNoPathRetryPlans] (plans; RoutePlanner's bound).
+inline constexpr int kMaxNoPathRetryPlans = 1000000;
 inline constexpr int kMaxSolverIterations = 1000000;  ///< controller.solver.max_iterations
 inline constexpr int kMaxGnssIntervals = 1000;        ///< entries of gnss.outages, and of gnss.glitches
 

@@ -40,5 +40,5 @@ disturbance:
 sensing:
   range: 8.0
   sigma: 0.05
-guidance: {type: route, speed: 3.0, deceleration: 2.0, max_search_work: 1.0e7}
+guidance: {type: route, speed: 3.0, deceleration: 2.0, max_search_work: 1.0e7, no_path_retry: 10}
 simulation: {substeps: 10, seed: 18446744073709551615}
