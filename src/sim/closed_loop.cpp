@@ -222,9 +222,9 @@ RunResult run_closed_loop(const Scenario& s, const std::atomic<bool>* cancel) {
       const Eigen::Vector3d here = x_for_controller.template head<3>();
       planner->plan(here, s.target_position, avoid, t);
       planner->reference(here, s.guidance.speed, s.dt, references, s.guidance.deceleration);
-      // The step's clock (solver.time_limit) covers the plan too: the controller gets what
-      // the plan left of it, so that a searching plan (up to ~28 ms here) and a solve that
-      // runs into its limit do not add up to more than the period.
+      // The step's clock (solver.time_limit, the period dt by default) covers the plan too:
+      // the controller gets what the plan left of it, so that a searching plan (up to ~28 ms
+      // here) and a solve that runs into its limit do not add up to more than that clock.
       const double planned =
           std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
       controller->set_step_budget(s.controller.solver.time_limit - planned);
